@@ -1,0 +1,26 @@
+# Conda environment for HaveFun. Kept in sync with pyproject.toml (the pip section installs the
+# package itself with its pinned-compatible dependencies and the test extra).
+name: havefun
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - pip:
+      - "torch>=2.4"
+      - "numpy>=1.26"
+      - "warp-lang>=1.19,<2"
+      - "anny>=0.6.2,<0.7"
+      - "roma>=1.5"
+      - "trimesh>=4.0"
+      - "kornia>=0.7"
+      - "opencv-contrib-python-headless>=4.8"
+      - "hydra-core>=1.3,<1.4"
+      - "omegaconf>=2.3"
+      - "snakemake>=8.0"
+      - "jsonschema>=4.0"
+      - "imageio>=2.30"
+      - "tqdm>=4.60"
+      - "pytest>=8.0"
+      - "scikit-image>=0.22"
+      - "-e ."
