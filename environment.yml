@@ -20,6 +20,7 @@ dependencies:
       - "snakemake>=8.0"
       - "jsonschema>=4.0"
       - "imageio>=2.30"
+      - "pillow>=9.0"
       - "tqdm>=4.60"
       - "pytest>=8.0"
       - "scikit-image>=0.22"

@@ -1,0 +1,233 @@
+"""Plausible random poses for the benchmark's training images (body and hand).
+
+Poses follow :mod:`havefun.body` (axis-angle per bone in the rest-pose world axes, carried by the
+parent). Every articulation is built from anatomical motions whose axes are derived from the rest
+skeleton itself (the direction of the bone and a bending direction), so the sampler needs no
+hand-tuned per-rig axes: e.g. an elbow flexes about ``d × t`` where ``d`` is the forearm's rest
+direction and ``t`` the direction the hand should travel (forwards).
+
+Ranges are conservative joint limits, and the body samples start from a few archetypes (standing,
+walking, reaching, waving, squatting, leaning, arms out, stepping) with jitter, so poses are varied yet plausible and
+free of strong self-occlusion, as the paper's benchmark requires.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+__all__ = ["bone_direction", "bend_axis", "sample_body_pose", "sample_hand_pose", "sample_expression"]
+
+X = np.array([1.0, 0.0, 0.0])
+Y = np.array([0.0, 1.0, 0.0])
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def _child_of(names: list[str], parents: list[int], b: int) -> int | None:
+    kids = [c for c, p in enumerate(parents) if p == b]
+    if not kids:
+        return None
+    # prefer the child continuing the chain (same name stem)
+    stem = names[b].rstrip("0123456789.LR-")
+    for c in kids:
+        if names[c].startswith(stem[:4]):
+            return c
+    return kids[0]
+
+
+def bone_direction(joints: np.ndarray, names: list[str], parents: list[int], bone: str) -> np.ndarray:
+    """Unit rest direction of ``bone`` (from its head to its child's head)."""
+    b = names.index(bone)
+    c = _child_of(names, parents, b)
+    if c is None:
+        p = parents[b]
+        d = joints[b] - joints[p]
+    else:
+        d = joints[c] - joints[b]
+    return d / max(np.linalg.norm(d), 1e-9)
+
+
+def bend_axis(d: np.ndarray, toward: np.ndarray) -> np.ndarray:
+    """Rotation axis turning direction ``d`` towards ``toward`` (for a positive angle)."""
+    t = toward - d * (d @ toward)
+    a = np.cross(d, t)
+    n = np.linalg.norm(a)
+    if n < 1e-9:
+        raise ValueError("bend_axis(): the bending direction is parallel to the bone")
+    return a / n
+
+
+class _PoseBuilder:
+    def __init__(self, model, shape=None):
+        self.names = list(model.joint_names)
+        self.parents = [int(p) for p in model.parents.tolist()]
+        j = model.rest_joints(shape)[0].detach().cpu().double().numpy()
+        self.joints = j
+        self.pose = model.canonical_pose().detach().cpu().double().numpy().copy()
+
+    def has(self, bone: str) -> bool:
+        return bone in self.names
+
+    def dir(self, bone: str) -> np.ndarray:
+        return bone_direction(self.joints, self.names, self.parents, bone)
+
+    def rotate(self, bone: str, axis: np.ndarray, angle: float) -> None:
+        """Compose a rotation (world axes of the rest pose) onto ``bone``'s pose."""
+        b = self.names.index(bone)
+        r_old = _rotvec_to_matrix(self.pose[b])
+        r_new = _rotvec_to_matrix(axis * angle) @ r_old
+        self.pose[b] = _matrix_to_rotvec(r_new)
+
+    def bend(self, bone: str, toward: np.ndarray, angle: float) -> None:
+        self.rotate(bone, bend_axis(self.dir(bone), toward), angle)
+
+    def twist(self, bone: str, angle: float) -> None:
+        self.rotate(bone, self.dir(bone), angle)
+
+    def tensor(self) -> torch.Tensor:
+        return torch.from_numpy(self.pose).float()
+
+
+def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
+    th = np.linalg.norm(v)
+    if th < 1e-12:
+        return np.eye(3)
+    k = v / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+
+
+def _matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
+    th = math.acos(c)
+    if th < 1e-9:
+        return np.zeros(3)
+    if math.pi - th < 1e-6:
+        # near pi: axis from the symmetric part
+        w, v = np.linalg.eigh((R + R.T) / 2)
+        return v[:, np.argmax(w)] * th
+    return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) * th / (2 * math.sin(th))
+
+
+BODY_ARCHETYPES = ("stand", "walk", "reach", "wave", "squat", "lean", "arms_out", "step")
+
+
+def sample_body_pose(model, rng: np.random.Generator, shape=None, archetype: str | None = None) -> tuple[torch.Tensor, str]:
+    """A plausible random body pose ``[J, 3]`` (and the archetype it came from)."""
+    pb = _PoseBuilder(model, shape)
+    arch = archetype or str(rng.choice(BODY_ARCHETYPES))
+    if arch not in BODY_ARCHETYPES:
+        raise ValueError(f"sample_body_pose(): unknown archetype {arch!r}; choose from {BODY_ARCHETYPES}")
+    u = lambda a, b: float(rng.uniform(a, b))  # noqa: E731
+
+    # arms: raise (abduct, towards +Y), swing forwards (+Z), elbows bend forwards/up
+    arm = {}
+    for side in ("L", "R"):
+        arm[side] = [u(-0.35, 0.25), u(-0.2, 0.35), u(0.05, 0.5), u(-0.3, 0.3)]  # up, fwd, elbow, twist
+    if arch == "walk" or arch == "step":
+        s = u(0.25, 0.45)
+        arm["L"][1], arm["R"][1] = s, -s * 0.8
+    elif arch == "reach":
+        side = "L" if rng.uniform() < 0.5 else "R"
+        arm[side][0], arm[side][1], arm[side][2] = u(0.4, 1.0), u(0.5, 1.0), u(0.0, 0.3)
+    elif arch == "wave":
+        side = "L" if rng.uniform() < 0.5 else "R"
+        arm[side][0], arm[side][1], arm[side][2] = u(0.7, 1.1), u(0.0, 0.3), u(1.2, 1.8)
+    elif arch == "arms_out":
+        for side in ("L", "R"):
+            arm[side][0], arm[side][1], arm[side][2] = u(0.5, 0.85), u(-0.1, 0.3), u(0.0, 0.4)
+    for side in ("L", "R"):
+        up, fwd, elbow, twist = arm[side]
+        pb.bend(f"upperarm01.{side}", Y, up)
+        pb.bend(f"upperarm01.{side}", Z, fwd)
+        pb.twist(f"upperarm02.{side}", twist)
+        pb.bend(f"lowerarm01.{side}", Z + 0.3 * Y, elbow)
+        pb.bend(f"wrist.{side}", Z, u(-0.3, 0.3))
+
+    # legs: hips flex forwards (+Z), knees bend backwards (-Z), a little abduction
+    legs = {s: [u(-0.1, 0.15), u(0.0, 0.15), u(0.0, 0.15)] for s in ("L", "R")}  # flex, knee, abduct
+    if arch == "walk":
+        s = u(0.3, 0.5)
+        legs["L"][0], legs["R"][0] = s, -0.6 * s
+        legs["L"][1], legs["R"][1] = u(0.05, 0.2), u(0.3, 0.6)
+    elif arch == "step":
+        side = "L" if rng.uniform() < 0.5 else "R"
+        legs[side][0], legs[side][1] = u(0.6, 1.0), u(0.7, 1.1)
+    elif arch == "squat":
+        for side in ("L", "R"):
+            legs[side][0], legs[side][1], legs[side][2] = u(0.6, 0.9), u(1.0, 1.4), u(0.1, 0.3)
+    for side, sgn in (("L", 1.0), ("R", -1.0)):
+        flex, knee, abd = legs[side]
+        pb.bend(f"upperleg01.{side}", Z, flex)
+        pb.bend(f"upperleg01.{side}", np.array([sgn, 0.0, 0.0]), abd)
+        pb.bend(f"lowerleg01.{side}", -Z, knee)
+        pb.bend(f"foot.{side}", -Y, u(-0.1, 0.1) + 0.5 * knee - 0.5 * max(flex, 0.0) * (arch == "squat"))
+
+    # torso and head
+    lean = u(0.25, 0.45) if arch == "lean" else u(-0.05, 0.12)
+    if arch == "squat":
+        lean = u(0.3, 0.5)
+    side_bend, twist = u(-0.12, 0.12), u(-0.3, 0.3)
+    for bone in ("spine03", "spine02", "spine01"):
+        if pb.has(bone):
+            pb.rotate(bone, X, lean / 3)
+            pb.rotate(bone, Z, side_bend / 3)
+            pb.rotate(bone, Y, twist / 3)
+    yaw, pitch, roll = u(-0.5, 0.5), u(-0.25, 0.3), u(-0.15, 0.15)
+    for bone, share in (("neck01", 0.5), ("head", 0.5)):
+        pb.rotate(bone, Y, yaw * share)
+        pb.rotate(bone, X, pitch * share)
+        pb.rotate(bone, Z, roll * share)
+    return pb.tensor(), arch
+
+
+def sample_hand_pose(model, rng: np.random.Generator, palm_dir: torch.Tensor, shape=None) -> torch.Tensor:
+    """A plausible hand pose ``[J, 3]``: finger curls and spreads, thumb motion, no strong self-occlusion.
+
+    ``palm_dir [3]``: the direction the palm of the canonical hand faces (fingers curl towards it).
+    Wrist turns come from the root rotation and the camera, which the caller samples.
+    """
+    pb = _PoseBuilder(model, shape)
+    palm = palm_dir.detach().cpu().double().numpy()
+    u = lambda a, b: float(rng.uniform(a, b))  # noqa: E731
+    style = str(rng.choice(["open", "relaxed", "point", "spread", "half"]))
+    for f in range(1, 6):
+        bones = [f"finger{f}-{k}.R" for k in (1, 2, 3)]
+        if not all(pb.has(b) for b in bones):
+            continue
+        if style == "open":
+            c = u(0.0, 0.15)
+        elif style == "relaxed":
+            c = u(0.15, 0.45)
+        elif style == "point":
+            c = u(0.0, 0.1) if f == 2 else u(0.3, 0.5)
+        elif style == "spread":
+            c = u(0.0, 0.1)
+        else:
+            c = u(0.2, 0.45)
+        if f == 1:  # thumb: bend the two distal joints, move the base across the palm a little
+            pb.bend(bones[1], palm, c * 0.6)
+            pb.bend(bones[2], palm, c * 0.7)
+            pb.bend(bones[0], palm, u(-0.1, 0.25))
+            continue
+        spread = (f - 3.5) * (u(0.08, 0.16) if style == "spread" else u(-0.03, 0.05))
+        pb.rotate(bones[0], palm / np.linalg.norm(palm), spread)
+        for k, amax in zip(bones, (1.2, 1.4, 0.9)):
+            pb.bend(k, palm, c * amax)
+    # wrist flexion / deviation (about the hand's own axes at the root)
+    root = pb.names[0]
+    d = pb.dir(root)
+    pb.rotate(root, np.cross(palm, d) / max(np.linalg.norm(np.cross(palm, d)), 1e-9), u(-0.35, 0.35))
+    pb.rotate(root, palm / np.linalg.norm(palm), u(-0.2, 0.2))
+    return pb.tensor()
+
+
+def sample_expression(num_expr: int, rng: np.random.Generator, active: int = 4, scale: float = 0.6) -> torch.Tensor:
+    """A sparse random facial expression ``[K]`` in ``[0, scale]`` (a few face units active)."""
+    e = np.zeros(num_expr)
+    if num_expr:
+        idx = rng.choice(num_expr, size=min(active, num_expr), replace=False)
+        e[idx] = rng.uniform(0.15, scale, size=len(idx))
+    return torch.from_numpy(e).float()

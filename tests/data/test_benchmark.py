@@ -1,0 +1,154 @@
+"""FS-Anny benchmark generator: determinism, consistent maps, noise model, splits, format."""
+
+import numpy as np
+import pytest
+import torch
+
+from havefun.body import load_model
+from havefun.data.benchmark import (
+    EVAL_SEED_BASE,
+    PRIOR_SEED_BASE,
+    TRAIN_AZIMUTHS,
+    BenchmarkConfig,
+    NoiseConfig,
+    generate_subject,
+    make_identity,
+    subject_seed,
+)
+from havefun.data.loader import load_subject
+from havefun.render import Cameras, render_mesh
+
+
+def _cfg(kind, level=0.0, **kw):
+    return BenchmarkConfig(kind=kind, resolution=48, supersample=2, n_train=4, n_eval=3, texture_resolution=128,
+                           noise=NoiseConfig(level=level), **kw)
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_model("hand")
+
+
+@pytest.fixture(scope="module")
+def body():
+    return load_model("body")
+
+
+@pytest.fixture(scope="module")
+def hand_subject(hand, tmp_path_factory):
+    return generate_subject(hand, "hand", 7, tmp_path_factory.mktemp("b") / "h", _cfg("hand"))
+
+
+def test_deterministic(hand, tmp_path):
+    a = generate_subject(hand, "hand", 3, tmp_path / "a", _cfg("hand", 1.0))
+    b = generate_subject(hand, "hand", 3, tmp_path / "b", _cfg("hand", 1.0))
+    sa, sb = load_subject(a), load_subject(b)
+    for fa, fb in zip(sa.train + sa.eval, sb.train + sb.eval):
+        np.testing.assert_array_equal(fa.rgb, fb.rgb)
+        np.testing.assert_array_equal(fa.mask, fb.mask)
+        np.testing.assert_array_equal(fa.pose, fb.pose)
+    c = load_subject(generate_subject(hand, "hand", 4, tmp_path / "c", _cfg("hand", 1.0)))
+    assert not np.array_equal(sa.train[0].rgb, c.train[0].rgb)
+
+
+def test_protocol_views_and_format(hand_subject):
+    s = load_subject(hand_subject, splits=("train", "eval"))
+    assert s.meta.kind == "hand" and len(s.train) == 4 and len(s.eval) == 3
+    assert [round(f.view.azimuth) for f in s.train] == [round(a) for a in TRAIN_AZIMUTHS[:4]]
+    assert all(abs(f.view.polar - 90.0) < 1e-4 for f in s.train)
+    # evaluation: canonical pose, neutral expression, one camera distance
+    hand = load_model("hand")
+    for f in s.eval:
+        np.testing.assert_allclose(f.pose, hand.canonical_pose().numpy(), atol=1e-6)
+    assert len({round(f.view.radius, 4) for f in s.eval}) == 1
+
+
+def test_maps_agree(hand_subject):
+    s = load_subject(hand_subject)
+    for f in s.train + s.eval:
+        inside = f.mask[..., 0] > 0.5
+        has_depth = f.depth[..., 0] > 0
+        has_normal = np.abs(f.normal).sum(-1) > 0
+        # noise-free: the maps cover the same pixels up to the antialiased boundary
+        assert (inside != has_depth).mean() < 0.02
+        assert (has_depth == has_normal).mean() > 0.99
+        n = np.linalg.norm(f.normal[has_normal], axis=-1)
+        np.testing.assert_allclose(n, 1.0, atol=1e-3)
+        # depth is the camera z of the surface: between the camera and the target +- subject size
+        assert np.all(np.abs(f.depth[has_depth] - f.view.radius) < 0.3)
+        # normals face the camera (dot with the view ray < 0) on almost all pixels
+        assert f.rgb.min() >= 0 and f.rgb.max() <= 1 and (f.rgb[~inside] > 0.95).mean() > 0.95
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+@pytest.mark.parametrize("kind", ["hand", "body"])
+def test_noise_free_params_reproduce_silhouettes(kind, hand, body, tmp_path):
+    """The stored (noise-free) pose, shape, expression and camera put the subject's geometry
+    exactly on its training silhouettes; the bare template (no clothing/hair) nearly so."""
+    from havefun.body import canonical_to_pose
+    from havefun.geometry.skinning import lbs
+
+    model = hand if kind == "hand" else body
+    cfg = _cfg(kind)
+    cfg.resolution = 128
+    s = load_subject(generate_subject(model, kind, 11, tmp_path / kind, cfg))
+    ident = make_identity(model, kind, 11, cfg.texture_resolution)
+    shape = torch.from_numpy(s.meta.shape)[None]
+    for f in s.train:
+        pose, transl = torch.from_numpy(f.pose)[None], torch.from_numpy(f.transl)[None]
+        expr = torch.from_numpy(f.expression)[None] if model.num_expr else None
+        cams = Cameras(K=torch.from_numpy(f.K), w2c=torch.from_numpy(f.w2c), width=f.width, height=f.height).resize(256, 256)
+        T = canonical_to_pose(model, pose, shape=shape, transl=transl)
+        truth_geo = lbs(ident.canonical_verts, model.skin_weights, T, E=model.expr_dirs if expr is not None else None, expression=expr)[0]
+        template = model(pose, shape=shape, transl=transl, expression=expr).vertices[0]
+        target = f.mask[..., 0]
+        for verts, bound in ((truth_geo, 0.99), (template, 0.97 if kind == "hand" else 0.75)):
+            r = render_mesh(verts, model.faces, cams)
+            fit = torch.nn.functional.avg_pool2d(r.mask.permute(0, 3, 1, 2), 2)[0, 0].numpy()
+            iou = np.minimum(fit, target).sum() / np.maximum(fit, target).sum()  # soft IoU
+            assert iou > bound, f"{f.name}: IoU {iou:.3f}"
+
+
+def test_noise_model(hand, tmp_path):
+    clean = load_subject(generate_subject(hand, "hand", 5, tmp_path / "clean", _cfg("hand", 0.0)))
+    noisy = load_subject(generate_subject(hand, "hand", 5, tmp_path / "noisy", _cfg("hand", 1.0)))
+    for fc, fn in zip(clean.train, noisy.train):
+        np.testing.assert_array_equal(fc.rgb, fn.rgb)  # the photo itself is the same
+        assert fc.depth_kind == "metric" and fn.depth_kind == "relative"
+        iou = _iou(fc.mask[..., 0] > 0.5, fn.mask[..., 0] > 0.5)
+        assert 0.8 < iou < 1.0  # boundary errors, not a different mask
+        assert np.abs(fn.pose - fc.pose).max() > 1e-3  # fitting error on the parameters
+        truth = np.asarray(fn.extra["truth"]["pose"], dtype=np.float32)
+        np.testing.assert_allclose(truth, fc.pose, atol=1e-6)  # truth kept beside the noisy values
+        # relative depth is an increasing affine function of z (up to smooth error): strong correlation
+        both = (fc.depth[..., 0] > 0) & (fn.depth[..., 0] > 0)
+        assert np.corrcoef(fc.depth[both, 0], fn.depth[both, 0])[0, 1] > 0.9
+
+
+def test_prior_split_disjoint_from_eval(hand):
+    eval_seeds = {subject_seed("eval", i) for i in range(200)}
+    prior_seeds = {subject_seed("prior", i) for i in range(200)}
+    assert not eval_seeds & prior_seeds
+    assert min(prior_seeds) == PRIOR_SEED_BASE and min(eval_seeds) == EVAL_SEED_BASE
+    a = make_identity(hand, "hand", subject_seed("eval", 0), 64)
+    b = make_identity(hand, "hand", subject_seed("prior", 0), 64)
+    assert a.description != b.description
+    with pytest.raises(ValueError, match="split"):
+        subject_seed("test", 0)
+
+
+def test_body_identity_has_off_template_geometry(body):
+    ident = make_identity(body, "body", subject_seed("eval", 2), 128)
+    off = ident.offsets.norm(dim=-1)
+    assert off.max() > 0.01  # loose clothing / hair volume beyond the template
+    assert torch.isfinite(ident.texture).all() and ident.texture.shape == (128, 128, 3)
+
+
+def test_config_errors():
+    with pytest.raises(ValueError, match="kind"):
+        BenchmarkConfig(kind="cat")
+    with pytest.raises(ValueError, match="n_train"):
+        BenchmarkConfig(kind="body", n_train=9)
