@@ -75,7 +75,7 @@ class NoiseConfig:
     normal_sigma: float = 0.04  # per-pixel noise on each normal component
     normal_tilt_deg: float = 3.0  # a global bias rotation of the whole normal map
     depth_error_rel: float = 0.01  # smooth depth error as a fraction of the camera distance
-    pose_sigma_deg: float = 2.0  # fitting error per bone (axis-angle perturbation)
+    pose_sigma_deg: float = 1.0  # fitting error per bone (a random rotation composed onto each bone)
     transl_sigma_m: float = 0.01  # in metres for bodies; scaled by the subject size for hands
     shape_sigma: float = 0.02
 
