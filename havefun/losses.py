@@ -1,0 +1,546 @@
+"""Reconstruction losses of HAVE-FUN (paper Eq. 10) and the perceptual term they use.
+
+Every loss is a plain differentiable torch function of channel-last images (docs/conventions.md):
+RGB ``[B, H, W, 3]`` float in ``[0, 1]`` (composited on white, as rendered), masks ``[B, H, W, 1]``
+in ``[0, 1]``, normals ``[B, H, W, 3]`` unit world normals (0 on the background), depth
+``[B, H, W, 1]`` (metres, or any relative monocular depth for :func:`depth_loss`). Each returns a
+0-dim tensor of the inputs' dtype. Masks act as weights (no boolean indexing), so there is no
+host synchronisation and a mask with no valid pixel gives a loss of exactly 0 with finite
+(zero) gradients.
+
+Eq. 10, per training view ``i``::
+
+    L_texture = LPIPS(I^_i, I_i) + ||I^_i - I_i||²        -> texture_loss (perceptual + mse)
+    L_normal  = 1 - <N^_i, N_i>                           -> normal_loss
+    L_depth   = Pearson(D^_i, D_i)  (as a loss: 1 - rho)  -> depth_loss
+    L_mask    = ||M^_i - M_i||²                           -> mask_loss
+
+The Laplacian normal loss of Eq. 11 (hands) lives in :mod:`havefun.geometry.regularizers`
+(``laplacian_normal_loss``); it is not duplicated here.
+
+Perceptual term. The paper uses LPIPS. Its VGG16 backbone weights cannot be downloaded here, so
+:class:`Perceptual` resolves at construction time:
+
+* ``"lpips-vgg"``: real LPIPS (``lpips`` package, VGG16 trunk, the package's own linear heads)
+  when the ``lpips`` and ``torchvision`` packages are importable **and** torchvision's VGG16
+  ImageNet checkpoint is already in the local torch hub cache
+  (``torch.hub.get_dir()/checkpoints/vgg16-397923af.pth``). The trunk is built without weights
+  (``pnet_rand=True``, so nothing is fetched) and the checkpoint is loaded from that file.
+* ``"ssim"``: otherwise, a weights-free substitute, ``1 - SSIM`` (single-scale, Gaussian window
+  11, sigma 1.5, K1 = 0.01, K2 = 0.03 over the valid window positions: the same SSIM as
+  :func:`havefun.metrics.ssim` and scikit-image). Single-scale rather than MS-SSIM because the
+  CPU preset renders at 64-128 px, where a 5-scale MS-SSIM (>= 161 px) is undefined.
+
+``Perceptual.name`` and ``Perceptual.describe()`` go into the run metadata, so every number says
+which perceptual term produced it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+from pathlib import Path
+from typing import Optional, Union
+
+import torch
+
+__all__ = [
+    "mse",
+    "texture_loss",
+    "normal_loss",
+    "depth_loss",
+    "mask_loss",
+    "Perceptual",
+    "ssim_per_image",
+    "lpips_status",
+    "load_lpips_vgg",
+    "vgg16_weights_path",
+    "VGG16_FILENAME",
+]
+
+#: torchvision's ``VGG16_Weights.IMAGENET1K_V1`` checkpoint file name (what LPIPS-VGG's trunk uses).
+VGG16_FILENAME = "vgg16-397923af.pth"
+
+# pixels whose normal is shorter than this are treated as "no normal" (background / degenerate)
+_NORMAL_MIN_NORM = 1e-3
+
+
+# ----------------------------------------------------------------------------------------------
+# input validation
+# ----------------------------------------------------------------------------------------------
+
+
+def _desc(x) -> str:
+    if isinstance(x, torch.Tensor):
+        return f"{x.dtype} {tuple(x.shape)}"
+    return type(x).__name__
+
+
+def _check_image(fn: str, name: str, x, channels: Optional[int] = None) -> None:
+    """Raise unless ``x`` is a float tensor ``[B, H, W, C]`` (with ``C == channels`` if given)."""
+    want = f"[B, H, W, {channels if channels is not None else 'C'}]"
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{fn}: {name} must be a float torch.Tensor of shape {want}, got {_desc(x)}")
+    if not x.is_floating_point() or x.ndim != 4 or (channels is not None and x.shape[-1] != channels):
+        raise ValueError(f"{fn}: {name} must be a float tensor of shape {want} (channel-last), got {_desc(x)}")
+
+
+def _check_same(fn: str, na: str, a: torch.Tensor, nb: str, b: torch.Tensor) -> None:
+    if a.shape != b.shape:
+        raise ValueError(f"{fn}: {na} and {nb} must have the same shape, got {tuple(a.shape)} and {tuple(b.shape)}")
+    if a.device != b.device:
+        raise ValueError(f"{fn}: {na} and {nb} must be on the same device, got {a.device} and {b.device}")
+
+
+def _check_mask(fn: str, name: str, m, ref: torch.Tensor) -> None:
+    """``m`` must be a float ``[B, H, W, 1]`` tensor matching ``ref``'s ``B, H, W`` and device."""
+    _check_image(fn, name, m, 1)
+    if m.shape[:3] != ref.shape[:3]:
+        raise ValueError(
+            f"{fn}: {name} must have shape [{ref.shape[0]}, {ref.shape[1]}, {ref.shape[2]}, 1] to match the images, "
+            f"got {tuple(m.shape)}"
+        )
+    if m.device != ref.device:
+        raise ValueError(f"{fn}: {name} must be on {ref.device} like the images, got {m.device}")
+
+
+# ----------------------------------------------------------------------------------------------
+# plain losses
+# ----------------------------------------------------------------------------------------------
+
+
+def mse(pred: torch.Tensor, target: torch.Tensor, mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Mean squared error of channel-last images.
+
+    Args:
+        pred, target: float ``[B, H, W, C]``, same shape and device.
+        mask: optional float ``[B, H, W, 1]`` weights in ``[0, 1]`` (broadcast over channels) or a
+            ``[B, H, W, C]`` per-channel weight.
+    Returns:
+        0-dim tensor: without a mask the mean over all ``B*H*W*C`` elements; with one
+        ``sum(m * (pred - target)²) / (sum(m) * C')`` (``C' = C`` for a one-channel mask, 1
+        otherwise), the denominator clamped to >= 1 so an empty mask gives exactly 0.
+    """
+    fn = "mse()"
+    _check_image(fn, "pred", pred)
+    _check_image(fn, "target", target)
+    _check_same(fn, "pred", pred, "target", target)
+    sq = (pred - target).square()
+    if mask is None:
+        return sq.mean()
+    _check_image(fn, "mask", mask)
+    if mask.shape != pred.shape:
+        _check_mask(fn, "mask", mask, pred)
+    m = mask.to(pred.dtype)
+    denom = m.sum() * (pred.shape[-1] if m.shape[-1] == 1 else 1)
+    return (sq * m).sum() / denom.clamp_min(1.0)
+
+
+def mask_loss(pred_m: torch.Tensor, gt_m: torch.Tensor) -> torch.Tensor:
+    """Silhouette loss ``||M^ - M||²`` (Eq. 10): the MSE over all ``B*H*W`` pixels.
+
+    Args:
+        pred_m: float ``[B, H, W, 1]`` rendered (antialiased) coverage in ``[0, 1]``.
+        gt_m: float ``[B, H, W, 1]`` target mask in ``[0, 1]``.
+    Returns:
+        0-dim tensor.
+    """
+    fn = "mask_loss()"
+    _check_image(fn, "pred_m", pred_m, 1)
+    _check_image(fn, "gt_m", gt_m, 1)
+    _check_same(fn, "pred_m", pred_m, "gt_m", gt_m)
+    return (pred_m - gt_m).square().mean()
+
+
+def _safe_norm(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    # sqrt of a clamped square: finite gradient (zero) at x = 0, unlike vector_norm's 0/0
+    return x.square().sum(-1, keepdim=True).clamp_min(eps * eps).sqrt()
+
+
+def normal_loss(
+    pred_n: torch.Tensor,
+    gt_n: torch.Tensor,
+    mask: torch.Tensor,
+    pred_mask: Optional[torch.Tensor] = None,
+) -> torch.Tensor:
+    """Normal loss ``1 - cos(N^, N)`` (Eq. 10), averaged over the valid pixels.
+
+    A pixel is valid where both normal maps hold a normal (``|n| > 1e-3``: the background of a
+    normal map is 0), weighted by ``mask`` (the target's mask) and, if given, by the predicted
+    mask binarised at 0.5. The validity of the prediction is taken without gradient, so the loss
+    never pushes the silhouette; it is a geometry (normal direction) term only. Normals need not
+    be unit length: the cosine normalises them.
+
+    Args:
+        pred_n: float ``[B, H, W, 3]`` rendered world normals (0 on the background).
+        gt_n: float ``[B, H, W, 3]`` target world normals (0 on the background).
+        mask: float ``[B, H, W, 1]`` target mask / weights in ``[0, 1]``.
+        pred_mask: optional float ``[B, H, W, 1]`` rendered coverage.
+    Returns:
+        0-dim tensor ``sum(w * (1 - cos)) / max(sum(w), 1)`` over all pixels of the batch
+        (0 when no pixel is valid), in ``[0, 2]``.
+    """
+    fn = "normal_loss()"
+    _check_image(fn, "pred_n", pred_n, 3)
+    _check_image(fn, "gt_n", gt_n, 3)
+    _check_same(fn, "pred_n", pred_n, "gt_n", gt_n)
+    _check_mask(fn, "mask", mask, pred_n)
+    np_ = _safe_norm(pred_n)
+    ng = _safe_norm(gt_n)
+    with torch.no_grad():
+        w = mask.to(pred_n.dtype) * ((np_ > _NORMAL_MIN_NORM) & (ng > _NORMAL_MIN_NORM)).to(pred_n.dtype)
+        if pred_mask is not None:
+            _check_mask(fn, "pred_mask", pred_mask, pred_n)
+            w = w * (pred_mask > 0.5).to(pred_n.dtype)
+    cos = ((pred_n / np_) * (gt_n / ng)).sum(-1, keepdim=True)
+    return ((1.0 - cos) * w).sum() / w.sum().clamp_min(1.0)
+
+
+def depth_loss(
+    pred_d: torch.Tensor,
+    gt_d: torch.Tensor,
+    mask: torch.Tensor,
+    pred_mask: Optional[torch.Tensor] = None,
+    *,
+    eps_var: float = 1e-8,
+    min_pixels: float = 2.0,
+    return_skipped: bool = False,
+):
+    """Depth loss ``1 - rho(D^, D)`` (Eq. 10: the Pearson correlation, as a loss), per image, then
+    averaged over the images where it is defined.
+
+    Pearson correlation is invariant to a positive scale and any shift of either depth map, so the
+    target may be a relative monocular depth (scale/shift unknown). The loss is 0 for an affine
+    (positive scale) copy of the target, ~1 for an uncorrelated map, 2 for a negated one; so a
+    target given as *disparity/inverse depth* (MiDaS, DPT, Omnidata output) must be negated (or
+    inverted) before it is passed here.
+
+    Statistics are weighted by ``mask`` (soft weights allowed) times, if given, the predicted mask
+    binarised at 0.5 (no gradient through either). An image is skipped (contributes 0 and is
+    counted) when its total weight is below ``min_pixels`` or either variance is not above
+    ``eps_var`` times that map's mean square (a flat map; the test is relative, so it does not
+    depend on the depth unit). Skipped images produce no NaN and zero gradients.
+
+    Args:
+        pred_d: float ``[B, H, W, 1]`` rendered depth (0 on the background).
+        gt_d: float ``[B, H, W, 1]`` target depth, any affine-compatible unit.
+        mask: float ``[B, H, W, 1]`` target mask / weights in ``[0, 1]``.
+        pred_mask: optional float ``[B, H, W, 1]`` rendered coverage.
+        return_skipped: also return the number of skipped images (0-dim int64 tensor, on device).
+    Returns:
+        0-dim tensor ``mean over valid images of (1 - rho_i)`` (0 if none is valid), in ``[0, 2]``;
+        or ``(loss, n_skipped)`` with ``return_skipped=True``.
+    """
+    fn = "depth_loss()"
+    _check_image(fn, "pred_d", pred_d, 1)
+    _check_image(fn, "gt_d", gt_d, 1)
+    _check_same(fn, "pred_d", pred_d, "gt_d", gt_d)
+    _check_mask(fn, "mask", mask, pred_d)
+    B = pred_d.shape[0]
+    with torch.no_grad():
+        w = mask.to(pred_d.dtype)
+        if pred_mask is not None:
+            _check_mask(fn, "pred_mask", pred_mask, pred_d)
+            w = w * (pred_mask > 0.5).to(pred_d.dtype)
+        w = w.reshape(B, -1)
+        n = w.sum(1)  # [B]
+        n_safe = n.clamp_min(1e-12)
+    x = pred_d.reshape(B, -1)
+    y = gt_d.reshape(B, -1)
+    mx = (w * x).sum(1) / n_safe
+    my = (w * y).sum(1) / n_safe
+    dx = x - mx[:, None]
+    dy = y - my[:, None]
+    vx = (w * dx * dx).sum(1) / n_safe
+    vy = (w * dy * dy).sum(1) / n_safe
+    cxy = (w * dx * dy).sum(1) / n_safe
+    with torch.no_grad():
+        msx = (w * x * x).sum(1) / n_safe
+        msy = (w * y * y).sum(1) / n_safe
+        valid = (n >= min_pixels) & (vx > eps_var * msx) & (vy > eps_var * msy) & (vx > 0) & (vy > 0)
+    # replace the denominators of skipped images *before* the sqrt so neither forward nor
+    # backward ever sees 0/0 (torch.where alone would still back-propagate NaN)
+    one = torch.ones_like(vx)
+    rho = cxy / (torch.where(valid, vx, one).sqrt() * torch.where(valid, vy, one).sqrt())
+    per_image = torch.where(valid, 1.0 - rho, torch.zeros_like(rho))
+    n_valid = valid.sum()
+    loss = per_image.sum() / n_valid.clamp_min(1).to(per_image.dtype)
+    if return_skipped:
+        return loss, (B - n_valid)
+    return loss
+
+
+# ----------------------------------------------------------------------------------------------
+# SSIM (weights-free perceptual substitute and the SSIM metric)
+# ----------------------------------------------------------------------------------------------
+
+
+def _gaussian_1d(sigma: float, radius: int, dtype, device) -> torch.Tensor:
+    x = torch.arange(-radius, radius + 1, dtype=torch.float64)
+    g = torch.exp(-0.5 * (x / sigma) ** 2)
+    return (g / g.sum()).to(dtype=dtype, device=device)
+
+
+def ssim_per_image(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    data_range: float = 1.0,
+    *,
+    sigma: float = 1.5,
+    truncate: float = 3.5,
+    k1: float = 0.01,
+    k2: float = 0.03,
+) -> torch.Tensor:
+    """Mean SSIM per image (Wang et al. 2004) with a Gaussian window, differentiable.
+
+    Matches ``skimage.metrics.structural_similarity(x, y, gaussian_weights=True, sigma=1.5,
+    use_sample_covariance=False, data_range=data_range, channel_axis=-1)``: a separable Gaussian
+    of radius ``int(truncate * sigma + 0.5)`` (5, i.e. an 11-tap window), the SSIM map evaluated
+    at the window positions that lie fully inside the image (scikit-image filters with padding
+    and then crops exactly that border, so padding never enters), averaged over those positions
+    and the channels.
+
+    Args:
+        x, y: float ``[B, H, W, C]``, same shape, ``H, W >= 2 * radius + 1`` (11).
+        data_range: the value range of the images (1 for ``[0, 1]``).
+    Returns:
+        float ``[B]`` mean SSIM of each image, in ``[-1, 1]`` (1 for identical images).
+    """
+    fn = "ssim()"
+    _check_image(fn, "x", x)
+    _check_image(fn, "y", y)
+    _check_same(fn, "x", x, "y", y)
+    radius = int(truncate * sigma + 0.5)
+    win = 2 * radius + 1
+    B, H, W, C = x.shape
+    if H < win or W < win:
+        raise ValueError(f"{fn}: images must be at least {win}x{win} pixels for the {win}-tap window, got {H}x{W}")
+    g = _gaussian_1d(sigma, radius, x.dtype, x.device)
+    # [B, H, W, C] -> [B*C, 1, H, W]; the five moments in one batched separable convolution
+    xb = x.permute(0, 3, 1, 2).reshape(B * C, 1, H, W)
+    yb = y.permute(0, 3, 1, 2).reshape(B * C, 1, H, W)
+    stack = torch.cat([xb, yb, xb * xb, yb * yb, xb * yb], 0)
+    f = torch.nn.functional.conv2d(stack, g.view(1, 1, 1, win))
+    f = torch.nn.functional.conv2d(f, g.view(1, 1, win, 1))
+    ux, uy, uxx, uyy, uxy = f.chunk(5, 0)
+    vx = uxx - ux * ux
+    vy = uyy - uy * uy
+    vxy = uxy - ux * uy
+    c1 = (k1 * data_range) ** 2
+    c2 = (k2 * data_range) ** 2
+    s = ((2 * ux * uy + c1) * (2 * vxy + c2)) / ((ux * ux + uy * uy + c1) * (vx + vy + c2))
+    return s.reshape(B, C, -1).mean(dim=(1, 2))
+
+
+# ----------------------------------------------------------------------------------------------
+# LPIPS resolution (never downloads)
+# ----------------------------------------------------------------------------------------------
+
+
+def _module_available(name: str) -> bool:
+    """Whether ``import name`` would find the package (without importing it)."""
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def vgg16_weights_path() -> Path:
+    """Where torchvision would load the VGG16 ImageNet weights from (and download them to):
+    ``torch.hub.get_dir()/checkpoints/vgg16-397923af.pth`` (``$TORCH_HOME`` moves it)."""
+    return Path(torch.hub.get_dir()) / "checkpoints" / VGG16_FILENAME
+
+
+def lpips_status(weights_path: Optional[Union[str, os.PathLike]] = None) -> tuple[bool, str]:
+    """Whether real LPIPS-VGG can be built here, without importing or fetching anything.
+
+    Args:
+        weights_path: the VGG16 checkpoint to use; default :func:`vgg16_weights_path`.
+    Returns:
+        ``(available, reason)``: ``reason`` says why not, or which weights will be used.
+    """
+    if not _module_available("lpips"):
+        return False, "the 'lpips' package is not installed"
+    if not _module_available("torchvision"):
+        return False, "the 'torchvision' package (needed by lpips) is not installed"
+    p = Path(weights_path) if weights_path is not None else vgg16_weights_path()
+    if not p.is_file():
+        return False, (
+            f"the VGG16 backbone weights are not in the local torch cache ({p}); nothing is downloaded, "
+            f"put torchvision's {VGG16_FILENAME} there (or set TORCH_HOME) to enable LPIPS"
+        )
+    return True, f"lpips with VGG16 weights from {p}"
+
+
+_LPIPS_CACHE: dict[tuple[str, str], torch.nn.Module] = {}
+_VGG_KEY = re.compile(r"slice\d+\.(\d+)\.(weight|bias)")
+
+
+def load_lpips_vgg(
+    weights_path: Optional[Union[str, os.PathLike]] = None,
+    device: Union[str, torch.device] = "cpu",
+) -> torch.nn.Module:
+    """Build LPIPS-VGG (``lpips.LPIPS(net="vgg")``, v0.1 linear heads shipped with the package),
+    with its VGG16 trunk loaded from the local checkpoint file, never from the network.
+
+    The trunk is constructed with ``pnet_rand=True`` (torchvision builds VGG16 without weights,
+    so nothing is fetched); then each ``slice{k}.{i}.{weight|bias}`` of the trunk gets
+    ``features.{i}.{weight|bias}`` of torchvision's checkpoint (``strict`` load: a mismatch raises).
+    The model is frozen, in eval mode, cached per (file, device).
+
+    Raises:
+        RuntimeError: when :func:`lpips_status` says it is unavailable, or loading fails.
+    """
+    ok, why = lpips_status(weights_path)
+    if not ok:
+        raise RuntimeError(f"load_lpips_vgg(): LPIPS unavailable: {why}")
+    p = Path(weights_path) if weights_path is not None else vgg16_weights_path()
+    device = torch.device(device)
+    key = (str(p.resolve()), str(device))
+    if key in _LPIPS_CACHE:
+        return _LPIPS_CACHE[key]
+    cpu_key = (key[0], "cpu")
+    model = _LPIPS_CACHE.get(cpu_key)
+    if model is None:
+        import lpips  # lazy: imports torchvision
+
+        model = lpips.LPIPS(net="vgg", pretrained=True, pnet_rand=True, verbose=False)
+        try:
+            state = torch.load(p, map_location="cpu", weights_only=True)
+        except Exception as e:  # noqa: BLE001 - report which file failed
+            raise RuntimeError(f"load_lpips_vgg(): could not read the VGG16 checkpoint {p}: {e}") from e
+        mapped = {}
+        for name in model.net.state_dict():
+            m = _VGG_KEY.fullmatch(name)
+            src = f"features.{m.group(1)}.{m.group(2)}" if m else None
+            if src is None or src not in state:
+                raise RuntimeError(
+                    f"load_lpips_vgg(): {p} has no tensor for the LPIPS trunk parameter {name!r} "
+                    f"(expected {src!r}); is it torchvision's VGG16 ImageNet checkpoint?"
+                )
+            mapped[name] = state[src]
+        model.net.load_state_dict(mapped, strict=True)
+        model.eval()
+        for q in model.parameters():
+            q.requires_grad_(False)
+        _LPIPS_CACHE[cpu_key] = model
+    if device.type != "cpu":
+        import copy
+
+        model = copy.deepcopy(model).to(device)
+        _LPIPS_CACHE[key] = model
+    return model
+
+
+def _lpips_forward(model: torch.nn.Module, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """LPIPS of ``[B, H, W, 3]`` images in [0, 1] -> ``[B]`` (the model wants NCHW in [-1, 1])."""
+    xi = x.permute(0, 3, 1, 2).float() * 2.0 - 1.0  # LPIPS weights are float32
+    yi = y.permute(0, 3, 1, 2).float() * 2.0 - 1.0
+    return model(xi, yi).reshape(x.shape[0]).to(x.dtype)
+
+
+class Perceptual:
+    """The perceptual term of the texture loss (Eq. 10): LPIPS-VGG when possible, else 1 - SSIM.
+
+    Args:
+        backend: ``"auto"`` (LPIPS if :func:`lpips_status` allows and it loads, else SSIM),
+            ``"lpips"`` (LPIPS or a ``RuntimeError``), ``"ssim"`` (always the substitute).
+        weights_path: VGG16 checkpoint for LPIPS; default :func:`vgg16_weights_path`.
+
+    Attributes:
+        name: ``"lpips-vgg"`` or ``"ssim"``.
+        reason: why this backend was chosen (a fallback names what was missing).
+
+    Calling it, ``perceptual(pred, gt)`` with float ``[B, H, W, 3]`` images in ``[0, 1]`` returns
+    the 0-dim mean over the batch of :meth:`per_image`; both are differentiable w.r.t. ``pred``
+    (LPIPS weights are frozen). LPIPS runs on the images' device.
+    """
+
+    BACKENDS = ("auto", "lpips", "ssim")
+
+    def __init__(self, backend: str = "auto", weights_path: Optional[Union[str, os.PathLike]] = None):
+        if backend not in self.BACKENDS:
+            raise ValueError(f"Perceptual(): backend must be one of {self.BACKENDS}, got {backend!r}")
+        self.backend = backend
+        self.weights_path = Path(weights_path) if weights_path is not None else None
+        self._model: Optional[torch.nn.Module] = None
+        if backend == "ssim":
+            self.name, self.reason = "ssim", "requested (backend='ssim')"
+            return
+        ok, why = lpips_status(self.weights_path)
+        if ok:
+            try:
+                self._model = load_lpips_vgg(self.weights_path)
+                self.name, self.reason = "lpips-vgg", why
+                return
+            except Exception as e:  # noqa: BLE001 - the fallback records why
+                why = f"LPIPS failed to load: {e}"
+        if backend == "lpips":
+            raise RuntimeError(f"Perceptual(backend='lpips'): LPIPS unavailable: {why}")
+        self.name, self.reason = "ssim", f"fallback to 1 - SSIM: {why}"
+
+    def per_image(self, pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+        """Perceptual distance per image, float ``[B]`` (LPIPS, or ``1 - SSIM``; 0 = identical)."""
+        fn = "Perceptual()"
+        _check_image(fn, "pred", pred, 3)
+        _check_image(fn, "gt", gt, 3)
+        _check_same(fn, "pred", pred, "gt", gt)
+        if self._model is not None:
+            model = self._model
+            if next(model.parameters()).device != pred.device:
+                model = load_lpips_vgg(self.weights_path, pred.device)
+            return _lpips_forward(model, pred, gt)
+        return 1.0 - ssim_per_image(pred, gt, 1.0)
+
+    def __call__(self, pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+        return self.per_image(pred, gt).mean()
+
+    def describe(self) -> dict:
+        """JSON-ready description for the run metadata."""
+        d = {"name": self.name, "backend_requested": self.backend, "reason": self.reason}
+        if self.name == "lpips-vgg":
+            d["weights"] = str(self.weights_path or vgg16_weights_path())
+            d["lpips_version"] = "0.1"
+        else:
+            d["ssim"] = {"window": "gaussian", "taps": 11, "sigma": 1.5, "k1": 0.01, "k2": 0.03, "scales": 1}
+        return d
+
+    def __repr__(self) -> str:
+        return f"Perceptual(name={self.name!r}, reason={self.reason!r})"
+
+
+def texture_loss(
+    pred_rgb: torch.Tensor,
+    gt_rgb: torch.Tensor,
+    perceptual: Perceptual,
+    w_mse: float = 1.0,
+    w_perc: float = 1.0,
+    mask: Optional[torch.Tensor] = None,
+    return_terms: bool = False,
+):
+    """Texture loss of Eq. 10: ``w_perc * perceptual(I^, I) + w_mse * ||I^ - I||²``.
+
+    Args:
+        pred_rgb, gt_rgb: float ``[B, H, W, 3]`` in ``[0, 1]``, both composited on white.
+        perceptual: a :class:`Perceptual` (LPIPS-VGG or 1 - SSIM; mean over the batch).
+        w_mse, w_perc: weights of the two terms (the paper uses 1 and 1; a zero weight skips
+            that term's computation).
+        mask: optional ``[B, H, W, 1]`` weights for the MSE term only (see :func:`mse`).
+        return_terms: also return ``{"mse": ..., "perceptual": ...}`` (unweighted, 0-dim tensors).
+    Returns:
+        0-dim tensor, or ``(loss, terms)``.
+    """
+    fn = "texture_loss()"
+    _check_image(fn, "pred_rgb", pred_rgb, 3)
+    _check_image(fn, "gt_rgb", gt_rgb, 3)
+    _check_same(fn, "pred_rgb", pred_rgb, "gt_rgb", gt_rgb)
+    if not isinstance(perceptual, Perceptual):
+        raise TypeError(f"{fn}: perceptual must be a havefun.losses.Perceptual, got {type(perceptual).__name__}")
+    zero = pred_rgb.new_zeros(())
+    l_mse = mse(pred_rgb, gt_rgb, mask) if w_mse != 0 else zero
+    l_perc = perceptual(pred_rgb, gt_rgb) if w_perc != 0 else zero
+    loss = w_mse * l_mse + w_perc * l_perc
+    if return_terms:
+        return loss, {"mse": l_mse, "perceptual": l_perc}
+    return loss

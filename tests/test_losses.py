@@ -1,0 +1,503 @@
+"""Tests of havefun.losses: the reconstruction losses of Eq. 10 and the perceptual-term resolution."""
+
+import sys
+import types
+
+import numpy as np
+import pytest
+import torch
+
+from havefun import losses
+from havefun.losses import (
+    Perceptual,
+    depth_loss,
+    load_lpips_vgg,
+    lpips_status,
+    mask_loss,
+    mse,
+    normal_loss,
+    ssim_per_image,
+    texture_loss,
+    vgg16_weights_path,
+)
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+def _gen(seed=0):
+    return torch.Generator().manual_seed(seed)
+
+
+def _unit(v):
+    return v / v.norm(dim=-1, keepdim=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# mse / mask_loss
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_mse_plain_and_masked(device):
+    g = _gen()
+    a = torch.rand(2, 5, 6, 3, generator=g).to(device)
+    b = torch.rand(2, 5, 6, 3, generator=g).to(device)
+    m = (torch.rand(2, 5, 6, 1, generator=g) > 0.5).float().to(device)
+    torch.testing.assert_close(mse(a, b), ((a - b) ** 2).mean())
+    sel = m[..., 0] > 0
+    torch.testing.assert_close(mse(a, b, m), ((a - b)[sel] ** 2).mean())
+    # per-channel mask: only channel 0 counts
+    mc = torch.zeros_like(a)
+    mc[..., 0] = 1
+    torch.testing.assert_close(mse(a, b, mc), ((a - b)[..., 0] ** 2).mean())
+    # hand-built exact value: one pixel of error 0.5 in all 3 channels out of 2 masked pixels
+    p = torch.zeros(1, 1, 3, 3, device=device)
+    t = torch.zeros(1, 1, 3, 3, device=device)
+    p[0, 0, 0] = 0.5
+    mk = torch.tensor([1.0, 1.0, 0.0], device=device).view(1, 1, 3, 1)
+    assert float(mse(p, t, mk)) == pytest.approx(0.25 / 2)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_mse_empty_mask_is_zero_with_finite_grad(device):
+    a = torch.rand(1, 4, 4, 3, device=device, requires_grad=True)
+    b = torch.rand(1, 4, 4, 3, device=device)
+    loss = mse(a, b, torch.zeros(1, 4, 4, 1, device=device))
+    loss.backward()
+    assert loss.item() == 0.0
+    assert torch.isfinite(a.grad).all() and float(a.grad.abs().sum()) == 0.0
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_mask_loss_exact(device):
+    p = torch.tensor([1.0, 0.0, 0.5, 0.25], device=device).view(1, 2, 2, 1)
+    t = torch.tensor([1.0, 1.0, 0.0, 0.25], device=device).view(1, 2, 2, 1)
+    assert float(mask_loss(p, t)) == pytest.approx((0 + 1 + 0.25 + 0) / 4)
+    p = p.clone().requires_grad_()
+    mask_loss(p, t).backward()
+    torch.testing.assert_close(p.grad, 2 * (p.detach() - t) / 4)
+
+
+# ----------------------------------------------------------------------------------------------
+# normal_loss
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_normal_loss_hand_built(device):
+    # four pixels: identical, orthogonal, opposite, background (gt normal 0)
+    gt = torch.tensor([[0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 0, 0]], dtype=torch.float32)
+    pr = torch.tensor([[0, 0, 1], [0, 1, 0], [0, -1, 0], [0, 0, 1]], dtype=torch.float32)
+    gt, pr = gt.view(1, 2, 2, 3).to(device), pr.view(1, 2, 2, 3).to(device)
+    ones = torch.ones(1, 2, 2, 1, device=device)
+    # background pixel excluded even though the mask covers it: (0 + 1 + 2) / 3
+    assert float(normal_loss(pr, gt, ones)) == pytest.approx(1.0)
+    # scale-invariant (normals need not be unit length)
+    assert float(normal_loss(3.0 * pr, 0.5 * gt, ones)) == pytest.approx(1.0)
+    # only the identical pixel in the mask -> 0; only the opposite -> 2
+    m = torch.tensor([1.0, 0, 0, 0], device=device).view(1, 2, 2, 1)
+    assert float(normal_loss(pr, gt, m)) == pytest.approx(0.0, abs=1e-7)
+    m = torch.tensor([0, 0, 1.0, 0], device=device).view(1, 2, 2, 1)
+    assert float(normal_loss(pr, gt, m)) == pytest.approx(2.0)
+    # predicted mask removes the orthogonal pixel: (0 + 2) / 2
+    pm = torch.tensor([1.0, 0.2, 1.0, 1.0], device=device).view(1, 2, 2, 1)
+    assert float(normal_loss(pr, gt, ones, pred_mask=pm)) == pytest.approx(1.0)
+    # predicted background (0 normal) excluded too: identical + opposite -> 1... drop opposite
+    pr2 = pr.clone()
+    pr2[0, 1, 0] = 0  # the opposite pixel now has no predicted normal
+    assert float(normal_loss(pr2, gt, ones)) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_normal_loss_random_matches_reference(device):
+    g = _gen(1)
+    pr = _unit(torch.randn(2, 8, 7, 3, generator=g)).to(device)
+    gt = _unit(torch.randn(2, 8, 7, 3, generator=g)).to(device)
+    m = torch.rand(2, 8, 7, 1, generator=g).to(device)  # soft weights
+    cos = (pr * gt).sum(-1, keepdim=True)
+    torch.testing.assert_close(normal_loss(pr, gt, m), ((1 - cos) * m).sum() / m.sum())
+
+
+def test_normal_loss_gradcheck():
+    g = _gen(2)
+    pr = torch.randn(1, 2, 3, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    gt = torch.randn(1, 2, 3, 3, generator=g, dtype=torch.float64)
+    m = torch.tensor([1, 1, 0, 1, 0.5, 1], dtype=torch.float64).view(1, 2, 3, 1)
+    assert torch.autograd.gradcheck(lambda p: normal_loss(p, gt, m), (pr,))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_normal_loss_no_valid_pixel(device):
+    pr = torch.zeros(1, 3, 3, 3, device=device, requires_grad=True)  # all background
+    gt = _unit(torch.randn(1, 3, 3, 3)).to(device)
+    for m in (torch.ones(1, 3, 3, 1, device=device), torch.zeros(1, 3, 3, 1, device=device)):
+        pr.grad = None
+        loss = normal_loss(pr, gt, m)
+        loss.backward()
+        assert loss.item() == 0.0
+        assert torch.isfinite(pr.grad).all() and float(pr.grad.abs().sum()) == 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# depth_loss
+# ----------------------------------------------------------------------------------------------
+
+
+def _depth_pair(device, seed=3, B=1, H=32, W=32):
+    g = _gen(seed)
+    yy, xx = torch.meshgrid(torch.linspace(-1, 1, H), torch.linspace(-1, 1, W), indexing="ij")
+    base = 3.0 + 0.3 * torch.exp(-(xx**2 + yy**2) * 2) + 0.05 * torch.sin(5 * xx)
+    d = base[None, :, :, None].repeat(B, 1, 1, 1) + 0.01 * torch.rand(B, H, W, 1, generator=g)
+    m = ((xx**2 + yy**2) < 0.8).float()[None, :, :, None].repeat(B, 1, 1, 1)
+    return d.to(device), m.to(device)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_depth_loss_affine_negated_uncorrelated(device):
+    d, m = _depth_pair(device)
+    # affine (positive scale), e.g. metres vs. relative units -> 0
+    assert float(depth_loss(0.37 * d - 1.2, d, m)) == pytest.approx(0.0, abs=1e-5)
+    assert float(depth_loss(1000.0 * d, d, m)) == pytest.approx(0.0, abs=1e-5)
+    # negated -> 2
+    assert float(depth_loss(-d + 7.0, d, m)) == pytest.approx(2.0, abs=1e-5)
+    # uncorrelated -> ~1 (4,000 masked pixels: |rho| < 0.06 with overwhelming probability)
+    g = _gen(4)
+    noise = torch.rand(1, 64, 64, 1, generator=g).to(device)
+    d2, m2 = _depth_pair(device, H=64, W=64)
+    assert float(depth_loss(noise, d2, m2)) == pytest.approx(1.0, abs=0.06)
+    # garbage outside the mask is ignored
+    bad = (0.5 * d).masked_fill(m == 0, 123.0)
+    assert float(depth_loss(bad, d, m)) == pytest.approx(0.0, abs=1e-5)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_depth_loss_matches_numpy_pearson_per_image_mean(device):
+    g = _gen(5)
+    pred = torch.rand(3, 9, 8, 1, generator=g, dtype=torch.float64)
+    gt = pred + 0.3 * torch.rand(3, 9, 8, 1, generator=g, dtype=torch.float64)
+    m = (torch.rand(3, 9, 8, 1, generator=g) > 0.3).double()
+    rhos = []
+    for i in range(3):
+        sel = m[i, ..., 0].numpy() > 0
+        rhos.append(np.corrcoef(pred[i, ..., 0].numpy()[sel], gt[i, ..., 0].numpy()[sel])[0, 1])
+    want = float(np.mean([1 - r for r in rhos]))
+    got = depth_loss(pred.to(device), gt.to(device), m.to(device))
+    assert float(got) == pytest.approx(want, abs=1e-10)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_depth_loss_skips_degenerate_images(device):
+    d, m = _depth_pair(device, B=4)
+    pred = d.clone()
+    pred[1] = -pred[1]  # image 1: negated -> 2
+    m = m.clone()
+    m[2] = 0  # image 2: empty mask
+    pred[3] = 2.5  # image 3: flat prediction (zero variance)
+    loss, skipped = depth_loss(pred, d, m, return_skipped=True)
+    assert int(skipped) == 2
+    assert float(loss) == pytest.approx((0.0 + 2.0) / 2, abs=1e-5)
+    # gradients: finite everywhere, zero on the skipped images (rho = +-1 is stationary, so
+    # perturb image 0 to see a non-zero gradient there)
+    pred[0] += 0.05 * torch.rand(pred[0].shape, generator=_gen(11)).to(device)
+    pred.requires_grad_()
+    depth_loss(pred, d, m).backward()
+    assert torch.isfinite(pred.grad).all()
+    assert float(pred.grad[2].abs().sum()) == 0.0 and float(pred.grad[3].abs().sum()) == 0.0
+    assert float(pred.grad[0].abs().sum()) > 0.0
+    # nothing valid at all -> 0, finite zero gradients
+    p0 = torch.full_like(d, 2.0, requires_grad=True)
+    loss0, sk0 = depth_loss(p0, d, torch.zeros_like(m), return_skipped=True)
+    loss0.backward()
+    assert loss0.item() == 0.0 and int(sk0) == 4
+    assert torch.isfinite(p0.grad).all() and float(p0.grad.abs().sum()) == 0.0
+    # a single pixel is not enough for a correlation
+    one = torch.zeros_like(m)
+    one[:, 5, 5] = 1
+    assert int(depth_loss(pred.detach(), d, one, return_skipped=True)[1]) == 4
+
+
+def test_depth_loss_pred_mask_and_gradcheck():
+    g = _gen(6)
+    pred = torch.rand(2, 3, 4, 1, generator=g, dtype=torch.float64, requires_grad=True)
+    gt = torch.rand(2, 3, 4, 1, generator=g, dtype=torch.float64)
+    m = torch.ones(2, 3, 4, 1, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda p: depth_loss(p, gt, m), (pred,))
+    pm = torch.ones_like(m)
+    pm[:, 0] = 0  # drop the first row of each image
+    ref = depth_loss(pred[:, 1:].detach(), gt[:, 1:], m[:, 1:])
+    torch.testing.assert_close(depth_loss(pred.detach(), gt, m, pred_mask=pm), ref)
+
+
+# ----------------------------------------------------------------------------------------------
+# SSIM substitute, texture loss
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_ssim_perceptual_substitute(device):
+    perc = Perceptual("ssim")
+    assert perc.name == "ssim" and "requested" in perc.reason
+    g = _gen(7)
+    gt = torch.rand(2, 24, 20, 3, generator=g).to(device)
+    assert float(perc(gt, gt)) == pytest.approx(0.0, abs=1e-6)
+    pred = (gt + 0.2 * torch.randn(2, 24, 20, 3, generator=g).to(device)).clamp(0, 1).requires_grad_()
+    loss = perc(pred, gt)
+    assert 0.05 < loss.item() < 1.5
+    loss.backward()
+    assert torch.isfinite(pred.grad).all()
+    # a small gradient step lowers the loss
+    assert float(perc(pred.detach() - 20.0 * pred.grad, gt)) < loss.item()
+    torch.testing.assert_close(perc.per_image(pred.detach(), gt), 1 - ssim_per_image(pred.detach(), gt))
+    d = perc.describe()
+    assert d["name"] == "ssim" and d["ssim"]["taps"] == 11 and d["ssim"]["sigma"] == 1.5
+
+
+def test_ssim_gradcheck_tiny():
+    g = _gen(8)
+    x = torch.rand(1, 11, 12, 1, generator=g, dtype=torch.float64, requires_grad=True)
+    y = torch.rand(1, 11, 12, 1, generator=g, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda a: ssim_per_image(a, y), (x,))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_texture_loss_combines_terms(device):
+    perc = Perceptual("ssim")
+    g = _gen(9)
+    a = torch.rand(2, 16, 16, 3, generator=g).to(device)
+    b = torch.rand(2, 16, 16, 3, generator=g).to(device)
+    loss, terms = texture_loss(a, b, perc, w_mse=2.0, w_perc=0.5, return_terms=True)
+    torch.testing.assert_close(terms["mse"], mse(a, b))
+    torch.testing.assert_close(terms["perceptual"], perc(a, b))
+    torch.testing.assert_close(loss, 2.0 * mse(a, b) + 0.5 * perc(a, b))
+    torch.testing.assert_close(texture_loss(a, b, perc, 1.0, 0.0), mse(a, b))
+    m = torch.zeros(2, 16, 16, 1, device=device)
+    m[:, :8] = 1
+    torch.testing.assert_close(texture_loss(a, b, perc, 1.0, 0.0, mask=m), mse(a[:, :8], b[:, :8]))
+    with pytest.raises(TypeError, match=r"texture_loss\(\): perceptual must be a havefun.losses.Perceptual"):
+        texture_loss(a, b, lambda x, y: 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# bad inputs
+# ----------------------------------------------------------------------------------------------
+
+
+def test_bad_inputs_raise_clear_errors():
+    img = torch.rand(1, 12, 12, 3)
+    with pytest.raises(ValueError, match=r"mse\(\): pred and target must have the same shape, got \(1, 12, 12, 3\) and \(1, 12, 11, 3\)"):
+        mse(img, torch.rand(1, 12, 11, 3))
+    with pytest.raises(ValueError, match=r"mse\(\): pred must be a float tensor of shape \[B, H, W, C\]"):
+        mse(img[0], img[0])
+    with pytest.raises(TypeError, match=r"mse\(\): target must be a float torch.Tensor"):
+        mse(img, img.numpy())
+    with pytest.raises(ValueError, match=r"mse\(\): mask must be a float tensor of shape \[B, H, W, 1\].*\(1, 12, 12, 2\)"):
+        mse(img, img, torch.ones(1, 12, 12, 2))
+    with pytest.raises(ValueError, match=r"mse\(\): mask must have shape \[1, 12, 12, 1\] to match the images, got \(1, 6, 6, 1\)"):
+        mse(img, img, torch.ones(1, 6, 6, 1))
+    with pytest.raises(ValueError, match=r"normal_loss\(\): pred_n must be a float tensor of shape \[B, H, W, 3\].*\(1, 12, 12, 4\)"):
+        normal_loss(torch.rand(1, 12, 12, 4), torch.rand(1, 12, 12, 4), torch.ones(1, 12, 12, 1))
+    with pytest.raises(ValueError, match=r"normal_loss\(\): mask must have shape \[1, 12, 12, 1\]"):
+        normal_loss(img, img, torch.ones(1, 6, 6, 1))
+    d = torch.rand(1, 12, 12, 1)
+    with pytest.raises(ValueError, match=r"depth_loss\(\): pred_d must be a float tensor of shape \[B, H, W, 1\]"):
+        depth_loss(img, img, d)
+    with pytest.raises(ValueError, match=r"depth_loss\(\): pred_d and gt_d must have the same shape"):
+        depth_loss(d, torch.rand(2, 12, 12, 1), d)
+    with pytest.raises(ValueError, match=r"mask_loss\(\): gt_m must be a float tensor .*torch.int64"):
+        mask_loss(d, torch.ones(1, 12, 12, 1, dtype=torch.long))
+    with pytest.raises(ValueError, match=r"Perceptual\(\): pred must be a float tensor of shape \[B, H, W, 3\]"):
+        Perceptual("ssim")(d, d)
+    with pytest.raises(ValueError, match=r"ssim\(\): images must be at least 11x11 pixels.*got 8x12"):
+        ssim_per_image(torch.rand(1, 8, 12, 3), torch.rand(1, 8, 12, 3))
+    with pytest.raises(ValueError, match=r"Perceptual\(\): backend must be one of"):
+        Perceptual("vgg")
+
+
+# ----------------------------------------------------------------------------------------------
+# Perceptual resolution (LPIPS only with package + local weights; never a download)
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def fake_env(monkeypatch, tmp_path):
+    """Pretend-installed packages (a set the test edits) and a private torch hub dir."""
+    present = {"lpips", "torchvision"}
+    monkeypatch.setattr(losses, "_module_available", lambda name: name in present)
+    hub = tmp_path / "hub"
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(hub))
+
+    def no_download(*a, **k):
+        raise AssertionError("a download was attempted")
+
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", no_download)
+    monkeypatch.setattr(torch.hub, "download_url_to_file", no_download)
+    return present, hub
+
+
+def _place_weights(hub):
+    p = hub / "checkpoints" / losses.VGG16_FILENAME
+    p.parent.mkdir(parents=True)
+    p.write_bytes(b"not really a checkpoint")
+    return p
+
+
+class _FakeLPIPS(torch.nn.Module):
+    """Stands in for a loaded LPIPS model: mean absolute difference of the [-1,1] NCHW inputs."""
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.ones(()), requires_grad=False)
+
+    def forward(self, a, b):
+        assert a.ndim == 4 and a.shape[1] == 3  # NCHW
+        return (a - b).abs().mean(dim=(1, 2, 3)).view(-1, 1, 1, 1) * self.w
+
+
+def test_resolution_without_lpips_package(fake_env):
+    present, hub = fake_env
+    _place_weights(hub)
+    present.discard("lpips")
+    assert lpips_status() == (False, "the 'lpips' package is not installed")
+    p = Perceptual()
+    assert p.name == "ssim" and "'lpips' package is not installed" in p.reason
+    with pytest.raises(RuntimeError, match=r"Perceptual\(backend='lpips'\): LPIPS unavailable: the 'lpips' package"):
+        Perceptual("lpips")
+
+
+def test_resolution_without_torchvision(fake_env):
+    present, hub = fake_env
+    _place_weights(hub)
+    present.discard("torchvision")
+    ok, why = lpips_status()
+    assert not ok and "torchvision" in why
+    assert Perceptual().name == "ssim"
+
+
+def test_resolution_without_cached_weights(fake_env, monkeypatch):
+    present, hub = fake_env
+    monkeypatch.setattr(losses, "load_lpips_vgg", lambda *a, **k: pytest.fail("must not try to load"))
+    ok, why = lpips_status()
+    expected = hub / "checkpoints" / "vgg16-397923af.pth"
+    assert vgg16_weights_path() == expected
+    assert not ok and str(expected) in why and "nothing is downloaded" in why
+    p = Perceptual()
+    assert p.name == "ssim" and str(expected) in p.reason
+
+
+def test_resolution_with_everything_present(fake_env, monkeypatch):
+    present, hub = fake_env
+    w = _place_weights(hub)
+    calls = []
+
+    def fake_load(weights_path=None, device="cpu"):
+        calls.append((weights_path, str(device)))
+        return _FakeLPIPS().to(device)
+
+    monkeypatch.setattr(losses, "load_lpips_vgg", fake_load)
+    ok, why = lpips_status()
+    assert ok and str(w) in why
+    p = Perceptual()
+    assert p.name == "lpips-vgg" and calls
+    assert p.describe()["name"] == "lpips-vgg" and p.describe()["weights"] == str(w)
+    a = torch.zeros(2, 12, 12, 3)
+    b = torch.ones(2, 12, 12, 3)
+    b[1] = 0.5
+    # inputs go to the model as [-1, 1]: |(-1) - 1| = 2 and |(-1) - 0| = 1
+    torch.testing.assert_close(p.per_image(a, b), torch.tensor([2.0, 1.0]))
+    assert float(p(a, b)) == pytest.approx(1.5)
+    assert Perceptual("ssim").name == "ssim"  # explicit request still wins
+
+
+def test_resolution_when_loading_fails(fake_env, monkeypatch):
+    present, hub = fake_env
+    _place_weights(hub)
+
+    def broken(*a, **k):
+        raise RuntimeError("checkpoint is corrupt")
+
+    monkeypatch.setattr(losses, "load_lpips_vgg", broken)
+    p = Perceptual()
+    assert p.name == "ssim" and "LPIPS failed to load: checkpoint is corrupt" in p.reason
+    with pytest.raises(RuntimeError, match="checkpoint is corrupt"):
+        Perceptual("lpips")
+
+
+def test_ssim_backend_never_probes_lpips(monkeypatch):
+    monkeypatch.setattr(losses, "lpips_status", lambda *a, **k: pytest.fail("probed"))
+    assert Perceptual("ssim").name == "ssim"
+
+
+def test_real_environment_falls_back_cleanly():
+    """In this venv (no lpips/torchvision), or wherever the weights are absent, auto gives SSIM."""
+    ok, why = lpips_status()
+    p = Perceptual()
+    assert (p.name == "lpips-vgg") == ok or "failed to load" in p.reason
+    if not ok:
+        assert p.name == "ssim" and why in p.reason
+
+
+# the VGG16 "features" indices of LPIPS's five slices and where the convolutions are
+_SLICES = [range(0, 4), range(4, 9), range(9, 16), range(16, 23), range(23, 30)]
+_CONVS = {0, 2, 5, 7, 10, 12, 14, 17, 19, 21, 24, 26, 28}
+
+
+def _fake_lpips_module(record):
+    """A stand-in for the ``lpips`` package with the real trunk layout (slice{k}.{i}), tiny convs."""
+
+    class _Trunk(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            for k, rng in enumerate(_SLICES, 1):
+                seq = torch.nn.Sequential()
+                for i in rng:
+                    seq.add_module(str(i), torch.nn.Conv2d(3, 3, 1) if i in _CONVS else torch.nn.ReLU())
+                setattr(self, f"slice{k}", seq)
+
+    class LPIPS(torch.nn.Module):
+        def __init__(self, pretrained=True, net="alex", pnet_rand=False, verbose=True, **kw):
+            super().__init__()
+            record.update(pretrained=pretrained, net=net, pnet_rand=pnet_rand)
+            self.net = _Trunk()
+
+        def forward(self, a, b):
+            return (self.net.slice1(a) - self.net.slice1(b)).abs().mean(dim=(1, 2, 3)).view(-1, 1, 1, 1)
+
+    return types.SimpleNamespace(LPIPS=LPIPS)
+
+
+def test_load_lpips_vgg_maps_torchvision_checkpoint(fake_env, monkeypatch, tmp_path):
+    present, hub = fake_env
+    record = {}
+    monkeypatch.setitem(sys.modules, "lpips", _fake_lpips_module(record))
+    monkeypatch.setattr(losses, "_LPIPS_CACHE", {})
+    g = _gen(10)
+    state = {}
+    for i in sorted(_CONVS):
+        state[f"features.{i}.weight"] = torch.randn(3, 3, 1, 1, generator=g)
+        state[f"features.{i}.bias"] = torch.randn(3, generator=g)
+    state["classifier.0.weight"] = torch.randn(4, 4, generator=g)  # present in torchvision's file, unused
+    w = hub / "checkpoints" / losses.VGG16_FILENAME
+    w.parent.mkdir(parents=True)
+    torch.save(state, w)
+
+    model = load_lpips_vgg()
+    assert record == {"pretrained": True, "net": "vgg", "pnet_rand": True}  # trunk built without fetching
+    torch.testing.assert_close(model.net.slice1._modules["2"].weight, state["features.2.weight"])
+    torch.testing.assert_close(model.net.slice3._modules["14"].bias, state["features.14.bias"])
+    torch.testing.assert_close(model.net.slice5._modules["28"].weight, state["features.28.weight"])
+    assert not model.training and not any(q.requires_grad for q in model.parameters())
+    assert load_lpips_vgg() is model  # cached
+    p = Perceptual()
+    assert p.name == "lpips-vgg"
+    x = torch.rand(1, 12, 12, 3, requires_grad=True)
+    p(x, torch.rand(1, 12, 12, 3)).backward()  # differentiable w.r.t. the prediction
+    assert x.grad is not None and torch.isfinite(x.grad).all()
+
+    # a checkpoint that is not VGG16's: clear error, and auto mode falls back
+    del state["features.28.weight"]
+    bad = tmp_path / "bad.pth"
+    torch.save(state, bad)
+    with pytest.raises(RuntimeError, match=r"has no tensor for the LPIPS trunk parameter 'slice5.28.weight'"):
+        load_lpips_vgg(bad)
+    p = Perceptual(weights_path=bad)
+    assert p.name == "ssim" and "failed to load" in p.reason
