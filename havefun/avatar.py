@@ -1,0 +1,197 @@
+"""The avatar G = {M, C, W, E} (paper Sec. 3.2) and its ``render(R, θ, ψ)``.
+
+* **M**: the canonical surface. ``method="havefun"``: a DMTet (per-vertex SDF and bounded
+  displacement on a tet grid around the template, SDF initialised from it) extracted by marching
+  tets; ``"template"``: the Anny template mesh itself, fixed (a baseline); ``"static"``: the DMTet
+  without skinning, every image treated as one static scene (a baseline).
+* **W, E**: per mesh vertex, the skinning weights and expression blendshapes of the nearest point of
+  the canonical template (Eq. 7), recomputed on the device whenever M changes.
+* **C**: the texture field (hash grid + MLP), queried at the canonical surface point of each pixel.
+
+Rendering (Eq. 8–9): LBS of M to the pose of each view (``G(θ)·G(θ_c)⁻¹``, expressions applied in
+canonical space), rasterisation, texture-field lookup at the interpolated canonical points,
+antialiasing; outputs RGB, mask, normal and depth images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import torch
+from torch import nn
+
+from havefun.body import canonical_to_pose
+from havefun.body.base import ParametricModel
+from havefun.geometry import DMTet, TemplateMesh, lbs, require_nonempty, transfer_skinning
+from havefun.render import Cameras, render_mesh
+from havefun.texture import TextureField
+
+__all__ = ["TextureConfig", "AvatarConfig", "Avatar", "DrivableMesh", "METHODS"]
+
+METHODS = ("havefun", "template", "static")
+
+
+@dataclass
+class TextureConfig:
+    n_levels: int = 16
+    base_res: int = 16
+    max_res: int = 2048
+    log2_hashmap_size: int = 19
+    n_features: int = 2
+    hidden: int = 64
+    n_hidden_layers: int = 2
+
+
+@dataclass
+class AvatarConfig:
+    """Representation settings (``model`` group of the Hydra configs)."""
+
+    method: str = "havefun"  # havefun | template | static
+    grid: str = "32"  # tet-grid preset (havefun.geometry.GRID_PRESETS) or a number of cells
+    grid_shape: str = "box"  # cube (the paper's) | box (cells along the longest side, fewer elsewhere)
+    margin: float = 0.1  # grid margin around the template box (fraction of its size)
+    max_disp_cells: float = 0.25
+    texture: TextureConfig = field(default_factory=TextureConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"AvatarConfig: method must be one of {METHODS}, got {self.method!r}")
+
+
+@dataclass
+class DrivableMesh:
+    """The canonical mesh with its transferred skinning: everything driving needs."""
+
+    verts: torch.Tensor  # [Vm, 3] canonical, differentiable (havefun/static)
+    faces: torch.Tensor  # int32 [Fm, 3]
+    weights: torch.Tensor  # [Vm, J]
+    expr: Optional[torch.Tensor]  # [Vm, 3, K] or None
+
+
+class Avatar(nn.Module):
+    """An animatable avatar for one subject (``model`` and its ``shape``)."""
+
+    def __init__(self, model: ParametricModel, shape: torch.Tensor, cfg: AvatarConfig) -> None:
+        super().__init__()
+        self.model = model
+        self.cfg = cfg
+        self.method = cfg.method
+        shape = torch.as_tensor(shape, dtype=torch.float32, device=model.device).reshape(1, -1)
+        self.register_buffer("shape", shape)
+        verts, faces = model.template(shape)
+        verts = verts.detach()
+        self.register_buffer("template_verts", verts)
+        self.template = TemplateMesh(verts, faces)
+        if self.method in ("havefun", "static"):
+            grid = int(cfg.grid) if str(cfg.grid).isdigit() and cfg.grid_shape == "box" else cfg.grid
+            self.dmtet = DMTet.from_mesh(verts, faces, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape)
+            lo, hi = self.dmtet.grid_verts.min(0).values, self.dmtet.grid_verts.max(0).values
+        else:
+            self.dmtet = None
+            ext = verts.max(0).values - verts.min(0).values
+            lo, hi = verts.min(0).values - cfg.margin * ext, verts.max(0).values + cfg.margin * ext
+        self.texture = TextureField(lo.tolist(), hi.tolist(), **asdict(cfg.texture)).to(model.device)
+
+    # ------------------------------------------------------------------ geometry
+    def geometry_parameters(self) -> list[nn.Parameter]:
+        return [] if self.dmtet is None else [self.dmtet.sdf, self.dmtet.deform]
+
+    def extract(self, where: str = "Avatar.extract()") -> DrivableMesh:
+        """The current canonical mesh and its skinning (Eq. 6–7). Raises EmptySurfaceError."""
+        model = self.model
+        expr_dirs = model.expr_dirs if model.num_expr > 0 else None
+        if self.dmtet is None:
+            return DrivableMesh(self.template_verts, model.faces.to(torch.int32), model.skin_weights, expr_dirs)
+        mesh = require_nonempty(self.dmtet(), where=where)
+        W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.template, model.skin_weights, expr_dirs)
+        return DrivableMesh(mesh.verts, mesh.faces, W, E)
+
+    def pose_vertices(self, mesh: DrivableMesh, pose: torch.Tensor, expression: Optional[torch.Tensor] = None, transl: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Posed vertices ``[B, Vm, 3]`` of ``mesh`` for ``pose [B, J, 3]`` (Eq. 8)."""
+        B = pose.shape[0]
+        if self.method == "static":
+            v = mesh.verts[None].expand(B, -1, -1)
+            return v if transl is None else v + transl.reshape(B, 1, 3)
+        T = canonical_to_pose(self.model, pose, shape=self.shape, transl=transl)
+        if mesh.expr is not None and expression is not None and expression.shape[-1] > 0:
+            return lbs(mesh.verts, mesh.weights, T, E=mesh.expr, expression=expression)
+        return lbs(mesh.verts, mesh.weights, T)
+
+    # ------------------------------------------------------------------ rendering
+    def render(
+        self,
+        cameras: Cameras,
+        pose: torch.Tensor,
+        expression: Optional[torch.Tensor] = None,
+        transl: Optional[torch.Tensor] = None,
+        *,
+        mesh: Optional[DrivableMesh] = None,
+        background=(1.0, 1.0, 1.0),
+    ):
+        """Render ``len(cameras)`` views, view ``b`` in ``pose[b]`` (``[B, J, 3]``; ``[J, 3]`` = all).
+
+        Returns :class:`havefun.render.RenderOutput` (rgb, mask, depth, normal, rast).
+        ``mesh`` (from :meth:`extract`) can be passed to reuse one extraction for several calls.
+        """
+        B = len(cameras)
+        if pose.ndim == 2:
+            pose = pose[None].expand(B, -1, -1)
+        if expression is not None and expression.ndim == 1:
+            expression = expression[None].expand(B, -1)
+        if transl is not None and transl.ndim == 1:
+            transl = transl[None].expand(B, -1)
+        mesh = mesh if mesh is not None else self.extract()
+        posed = self.pose_vertices(mesh, pose, expression, transl)
+        return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict:
+        """Everything needed to rebuild the avatar: config, model kind, shape, parameters."""
+        return {
+            "format": "havefun-avatar",
+            "version": 1,
+            "kind": self.model.kind,
+            "config": asdict(self.cfg),
+            "shape": self.shape.detach().cpu(),
+            # the parametric model is rebuilt from its own cached asset, not stored here
+            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items() if not k.startswith("model.")},
+        }
+
+    @staticmethod
+    def from_state(state: dict, model: Optional[ParametricModel] = None, device="cpu") -> "Avatar":
+        from havefun.body import load_model
+
+        if state.get("format") != "havefun-avatar":
+            raise ValueError("Avatar.from_state(): not a HaveFun avatar checkpoint (missing format tag)")
+        model = model or load_model(state["kind"], device=device)
+        cfg = dict(state["config"])
+        tex = TextureConfig(**cfg.pop("texture"))
+        avatar = Avatar(model, state["shape"].to(device), AvatarConfig(**cfg, texture=tex))
+        missing, unexpected = avatar.load_state_dict(state["state_dict"], strict=False)
+        missing = [k for k in missing if not k.startswith("model.")]
+        if missing or unexpected:
+            raise ValueError(f"Avatar.from_state(): checkpoint does not match the avatar config (missing {missing}, unexpected {unexpected})")
+        return avatar.to(device)
+
+    def save(self, path) -> Path:
+        from havefun.io import atomic_path
+
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            torch.save(self.state(), tmp)
+        return path
+
+    @staticmethod
+    def load(path, device="cpu") -> "Avatar":
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"Avatar.load(): no avatar checkpoint at {path}")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as e:  # noqa: BLE001
+            raise ValueError(f"Avatar.load(): {path} is not a readable checkpoint ({type(e).__name__}: {e})") from e
+        if isinstance(state, dict) and "avatar" in state:
+            state = state["avatar"]
+        return Avatar.from_state(state, device=device)

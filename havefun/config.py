@@ -1,0 +1,166 @@
+"""Structured config schemas of the Hydra apps (threestudio / Hydra style: a typo or a bad value is
+an error at compose time, before any work starts).
+
+The YAML files under ``configs/`` extend these schemas through their defaults lists; library code
+takes the plain dataclasses (``OmegaConf.to_object(cfg)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from omegaconf import MISSING
+
+from havefun.avatar import TextureConfig
+
+__all__ = [
+    "DataConfig",
+    "ModelConfig",
+    "LossConfig",
+    "OptimConfig",
+    "GuidanceSettings",
+    "ReconstructConfig",
+    "EvaluateConfig",
+    "register_configs",
+    "validate_reconstruct",
+]
+
+
+@dataclass
+class DataConfig:
+    subject_dir: str = MISSING  # a subject folder of the dataset format (docs/DATA.md)
+    shots: int = 4  # the first N training images
+    resolution: Optional[int] = None  # train at this square resolution (images are resized); None = as stored
+
+
+@dataclass
+class ModelConfig:
+    """The representation (:class:`havefun.avatar.AvatarConfig` less the method)."""
+
+    grid: str = "48"  # tet-grid preset name (havefun.geometry.GRID_PRESETS) or a number of cells
+    grid_shape: str = "box"  # cube (the paper's) | box (cells along the longest side, fewer elsewhere)
+    margin: float = 0.1
+    max_disp_cells: float = 0.25
+    texture: TextureConfig = field(default_factory=TextureConfig)
+
+
+@dataclass
+class LossConfig:
+    """Weights of paper Eq. 10–12 (body defaults; the ``subject/hand`` config sets the hand's)."""
+
+    rgb: float = 1.0  # MSE of the texture term
+    perceptual: float = 0.1  # LPIPS (or its weights-free substitute) of the texture term
+    normal: float = 0.5  # 1 - cosine
+    depth: float = 0.5  # 1 - Pearson
+    mask: float = 2.0  # MSE
+    lap: float = 0.0  # λ_lap, Laplacian normal loss (Eq. 11; hand: 1)
+    sdf_reg: float = 0.01  # DMTet sign-flip regulariser (decays linearly to 0 over the run)
+    lambda_sds: Optional[float] = None  # λ_sds (Eq. 12); None = the paper's per-shot default
+    crops: bool = True  # extra head and hand renders for the body (paper: 256²)
+    crop_resolution: int = 256
+    crop_weight: float = 1.0
+
+
+@dataclass
+class OptimConfig:
+    iterations: int = 600
+    lr: float = 0.05  # the paper's learning rate (hash-grid table and the displacement/SDF)
+    lr_mlp: float = 0.005
+    lr_geometry: float = 0.002
+    milestones: list[int] = field(default_factory=list)  # lr × gamma at these steps (paper body: 7500, 15000)
+    gamma: float = 0.1
+    checkpoint_every: int = 100
+    log_every: int = 10
+    render_every: int = 0  # also write progress renders every K steps (0 = only at the end)
+    seed: int = 0
+
+
+@dataclass
+class GuidanceSettings:
+    """Few-shot guidance (SDS). ``backend=none`` turns it off."""
+
+    backend: str = "none"  # none | own | zero123
+    checkpoint: Optional[str] = None  # the prior checkpoint (own: a .pt from train_prior; zero123: a diffusers folder)
+    every: int = 1  # an SDS step every K iterations
+    start: int = 0  # first iteration with SDS
+    resolution: int = 64  # render size of the novel views
+    n_views: int = 0  # novel views per step (0 = one per reference)
+    guidance_scale: float = 3.0
+    t_min: float = 0.02
+    t_max: float = 0.98
+    t_max_end: float = 0.5  # annealed linearly to this over the run
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ReconstructConfig:
+    kind: str = MISSING  # body | hand (set by the subject group; must match the data)
+    method: str = "havefun"  # havefun | template | static
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    out_dir: str = MISSING
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    resume: bool = True  # continue from out_dir/checkpoint.pt when it exists
+    progress: bool = True
+    stop_after: Optional[int] = None  # stop (as if killed) after this many iterations (tests)
+
+
+@dataclass
+class EvaluateConfig:
+    run_dir: str = MISSING  # a reconstruction run folder (holds avatar.pt)
+    subject_dir: Optional[str] = None  # default: the one the run was trained on
+    out_dir: Optional[str] = None  # default: <run_dir>/eval
+    device: str = "auto"
+    chunk: int = 8  # views rendered per call
+
+
+def validate_reconstruct(cfg: ReconstructConfig) -> None:
+    """Value checks the schema's types cannot express (raised before any work starts)."""
+    from havefun.avatar import METHODS
+
+    problems = []
+    if cfg.kind not in ("body", "hand"):
+        problems.append(f"kind must be 'body' or 'hand', got {cfg.kind!r}")
+    if cfg.method not in METHODS:
+        problems.append(f"method must be one of {METHODS}, got {cfg.method!r}")
+    if not 1 <= cfg.data.shots <= 8:
+        problems.append(f"data.shots must be in 1..8, got {cfg.data.shots}")
+    if cfg.data.resolution is not None and cfg.data.resolution < 16:
+        problems.append(f"data.resolution must be >= 16, got {cfg.data.resolution}")
+    if cfg.optim.iterations < 1:
+        problems.append(f"optim.iterations must be >= 1, got {cfg.optim.iterations}")
+    if cfg.optim.checkpoint_every < 1:
+        problems.append(f"optim.checkpoint_every must be >= 1, got {cfg.optim.checkpoint_every}")
+    for name in ("lr", "lr_mlp", "lr_geometry"):
+        if getattr(cfg.optim, name) <= 0:
+            problems.append(f"optim.{name} must be > 0, got {getattr(cfg.optim, name)}")
+    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "crop_weight"):
+        if getattr(cfg.loss, name) < 0:
+            problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
+    if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
+        problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
+    if cfg.guidance.backend not in ("none", "own", "zero123"):
+        problems.append(f"guidance.backend must be none, own or zero123, got {cfg.guidance.backend!r}")
+    if cfg.guidance.backend != "none" and not cfg.guidance.checkpoint:
+        problems.append(f"guidance.backend={cfg.guidance.backend} needs guidance.checkpoint (a path)")
+    if not (0.0 <= cfg.guidance.t_min < cfg.guidance.t_max <= 1.0):
+        problems.append("guidance: need 0 <= t_min < t_max <= 1")
+    if cfg.model.grid_shape not in ("cube", "box"):
+        problems.append(f"model.grid_shape must be cube or box, got {cfg.model.grid_shape!r}")
+    if cfg.device not in ("auto", "cpu", "cuda") and not cfg.device.startswith("cuda:"):
+        problems.append(f"device must be auto, cpu, cuda or cuda:N, got {cfg.device!r}")
+    if problems:
+        raise ValueError("invalid reconstruction config:\n  " + "\n  ".join(problems))
+
+
+def register_configs() -> None:
+    """Register the schemas with Hydra's ConfigStore (idempotent)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="reconstruct_schema", node=ReconstructConfig)
+    cs.store(name="evaluate_schema", node=EvaluateConfig)

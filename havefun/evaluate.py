@@ -1,0 +1,114 @@
+"""Evaluate a reconstructed avatar on its subject's evaluation views: a Hydra app.
+
+``python -m havefun.evaluate run_dir=RUN [subject_dir=DIR] [out_dir=DIR]``
+
+Renders the avatar in the canonical pose from every evaluation camera (24 sphere-distributed
+views for the benchmarks) and compares with the truth: PSNR (full image and masked), SSIM (white
+background) and LPIPS-VGG when its real weights are available locally (otherwise reported as
+unavailable, never as a number from a random backbone), plus mask IoU. Writes ``metrics.json``
+(per view and mean) and ``eval_grid.png`` (prediction | truth | error) into ``out_dir``
+(default ``RUN/eval``). Also reports the metrics over the views the training shots do not cover
+(``unseen``: views whose azimuth is more than 30° from every training view's).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from havefun.config import EvaluateConfig, register_configs
+
+__all__ = ["evaluate", "unseen_views", "main"]
+
+
+def unseen_views(eval_frames, train_frames, min_gap_deg: float = 30.0) -> list[int]:
+    """Indices of evaluation views whose viewing direction is more than ``min_gap_deg`` away (in
+    azimuth) from every training view's."""
+    train_az = [f.view.azimuth for f in train_frames if f.view is not None]
+    out = []
+    for i, f in enumerate(eval_frames):
+        if f.view is None or not train_az:
+            continue
+        gap = min(abs((f.view.azimuth - a + 180.0) % 360.0 - 180.0) for a in train_az)
+        if gap > min_gap_deg:
+            out.append(i)
+    return out
+
+
+def evaluate(cfg: EvaluateConfig) -> dict:
+    """Evaluate one run; returns the metrics dict written to ``metrics.json``."""
+    import imageio.v3 as iio
+
+    from havefun.avatar import Avatar
+    from havefun.data.loader import load_subject
+    from havefun.io import atomic_path
+    from havefun.metrics import evaluate_views, image_grid, write_metrics_json
+    from havefun.reconstruct import resolve_device
+
+    run = Path(cfg.run_dir)
+    meta_path = run / "meta.json"
+    if not (run / "avatar.pt").is_file():
+        raise FileNotFoundError(f"evaluate: no avatar.pt in {run} (did the reconstruction finish?)")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    subject_dir = cfg.subject_dir or meta.get("subject")
+    if not subject_dir:
+        raise ValueError("evaluate: subject_dir is not given and the run's meta.json does not name it")
+    device = resolve_device(cfg.device)
+    subject = load_subject(subject_dir, splits=("train", "eval"))
+    avatar = Avatar.load(run / "avatar.pt", device=device)
+    ev = subject.batch("eval", device=device)
+    cams = ev["cameras"]
+    with torch.no_grad():
+        mesh = avatar.extract()
+        preds, masks = [], []
+        for i in range(0, len(cams), cfg.chunk):
+            sl = slice(i, i + cfg.chunk)
+            out = avatar.render(cams[sl], ev["pose"][sl], ev["expression"][sl], ev["transl"][sl], mesh=mesh)
+            preds.append(out.rgb.clamp(0, 1))
+            masks.append(out.mask.clamp(0, 1))
+    pred = torch.cat(preds)
+    pmask = torch.cat(masks)
+    metrics = evaluate_views(pred, ev["rgb"], ev["mask"], pred_mask=pmask)
+    shots = int(meta.get("shots", len(subject.train)))
+    unseen = unseen_views(subject.eval, subject.train[:shots])
+    if unseen:
+        u = torch.tensor(unseen, device=device)
+        metrics["unseen"] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
+        metrics["unseen"]["views"] = unseen
+    out_dir = Path(cfg.out_dir) if cfg.out_dir else run / "eval"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    grid = image_grid(pred.cpu(), ev["rgb"].cpu())
+    with atomic_path(out_dir / "eval_grid.png") as tmp:
+        iio.imwrite(tmp, grid)
+    info = {"run_dir": str(run), "subject": str(subject_dir), "method": meta.get("method"), "shots": shots,
+            "kind": subject.meta.kind, "n_views": len(cams)}
+    write_metrics_json(out_dir / "metrics.json", metrics, info)
+    return metrics
+
+
+register_configs()
+
+
+def main() -> None:
+    import hydra
+    from omegaconf import OmegaConf
+
+    @hydra.main(version_base="1.3", config_path="../configs", config_name="evaluate")
+    def _app(cfg) -> None:
+        try:
+            m = evaluate(OmegaConf.to_object(cfg))
+        except (FileNotFoundError, ValueError) as e:
+            print(f"evaluate: error: {e}", file=sys.stderr)
+            raise SystemExit(1) from None
+        print(json.dumps({k: v for k, v in m.items() if not isinstance(v, (list, dict))}, indent=1, default=str))
+
+    _app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,388 @@
+"""Reconstruct an avatar from the first N images of a subject (paper Sec. 3.3): a Hydra app.
+
+``python -m havefun.reconstruct data.subject_dir=DIR data.shots=4 out_dir=RUN [subject=hand] [preset=paper]``
+
+Few-shot reference (Eq. 10–11): per training image, render the avatar in that image's pose and
+camera and compare: texture (perceptual + MSE), normal (1 − cos), depth (1 − Pearson), mask (MSE);
+for the body also 256² renders of the head and hand regions with the same losses; for the hand
+texture + mask + λ_lap · Laplacian normal loss. Few-shot guidance (Eq. 12) adds λ_sds · SDS on novel
+views when a prior is configured (``guidance=own|zero123``).
+
+The run folder gets ``avatar.pt`` (the avatar checkpoint), ``config.yaml`` (the resolved config),
+``losses.csv``, ``meta.json`` (perceptual term used, timings, sizes) and ``renders/`` (training
+views, prediction beside truth). ``checkpoint.pt`` is written every ``optim.checkpoint_every`` steps
+(atomically); a killed run started again with the same ``out_dir`` resumes from it and ends with
+the same result as an unbroken run. A NaN loss or an empty surface stops the run with a clear message
+and keeps the last good checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from havefun.config import ReconstructConfig, register_configs, validate_reconstruct
+
+__all__ = ["reconstruct", "ReconstructionError", "main", "resolve_device", "prepare_views", "crop_views"]
+
+
+class ReconstructionError(RuntimeError):
+    """The run cannot go on (NaN loss, empty surface, bad input); the message says why."""
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ReconstructionError(f"device={name} requested but CUDA is not available")
+    return torch.device(name)
+
+
+def _resize(img: torch.Tensor, size: int, mode: str) -> torch.Tensor:
+    """[N,H,W,C] -> [N,size,size,C]."""
+    x = img.permute(0, 3, 1, 2)
+    if mode == "area":
+        x = F.interpolate(x, size=(size, size), mode="area")
+    else:
+        x = F.interpolate(x, size=(size, size), mode="nearest")
+    return x.permute(0, 2, 3, 1).contiguous()
+
+
+def prepare_views(batch: dict, resolution: Optional[int]) -> dict:
+    """The training targets at the training resolution (images resized, cameras rescaled)."""
+    cams = batch["cameras"]
+    out = dict(batch)
+    if resolution is not None and (cams.width, cams.height) != (resolution, resolution):
+        if cams.width != cams.height:
+            raise ReconstructionError(f"data.resolution={resolution} needs square images, got {cams.width}x{cams.height}")
+        for key, mode in (("rgb", "area"), ("mask", "area"), ("normal", "nearest"), ("depth", "nearest")):
+            if out.get(key) is not None:
+                out[key] = _resize(out[key], resolution, mode)
+        out["cameras"] = cams.resize(resolution, resolution)
+    return out
+
+
+def _region_vertices(model, names_prefixes: tuple[str, ...], side: str | None = None) -> torch.Tensor:
+    """Template vertex indices dominated (weight > 0.5) by the bones with these name prefixes."""
+    cols = [b for b, n in enumerate(model.joint_names) if n.startswith(names_prefixes) and (side is None or n.endswith("." + side))]
+    if not cols:
+        return torch.zeros(0, dtype=torch.long)
+    w = model.skin_weights[:, cols].sum(1)
+    return torch.nonzero(w > 0.5).flatten()
+
+
+def crop_views(model, batch: dict, shape: torch.Tensor, resolution: int, full: dict) -> Optional[dict]:
+    """Head and hand crops (paper: 256² renders of the hand/head regions) of the body images.
+
+    The boxes come from the projected posed template vertices of each region (bounding box, 1.25×,
+    squared); the targets are resampled from the full-resolution images ``full`` (bilinear for RGB
+    and masks, nearest for normal and depth). Returns a batch-like dict of 3N crop views, or None
+    for the hand model.
+    """
+    from havefun.render import Cameras
+
+    if model.kind != "body":
+        return None
+    regions = [_region_vertices(model, ("head",)), _region_vertices(model, ("wrist", "finger", "metacarpal"), "L"),
+               _region_vertices(model, ("wrist", "finger", "metacarpal"), "R")]
+    if any(len(r) == 0 for r in regions):
+        return None
+    cams_full = full["cameras"]
+    with torch.no_grad():
+        posed = model(batch["pose"], shape=shape, expression=batch["expression"] if model.num_expr else None, transl=batch["transl"]).vertices
+        uv = cams_full.project_pixels(posed)  # [N, V, 2] at full resolution
+    n = posed.shape[0]
+    views, idx = [], []
+    keys = {k: [] for k in ("rgb", "mask", "normal", "depth")}
+    H, W = cams_full.height, cams_full.width
+    for i in range(n):
+        for r in regions:
+            p = uv[i, r.to(uv.device)]
+            lo, hi = p.min(0).values, p.max(0).values
+            c = (lo + hi) / 2
+            half = float((hi - lo).max()) * 0.625 + 2.0
+            x0, y0 = float(c[0]) - half, float(c[1]) - half
+            views.append(cams_full[i].crop(x0, y0, 2 * half, 2 * half, resolution, resolution))
+            idx.append(i)
+            # sampling grid in normalised coords of the full image (align_corners=False)
+            t = (torch.arange(resolution, device=uv.device, dtype=torch.float32) + 0.5) / resolution
+            xs = (x0 + t * 2 * half) / W * 2 - 1
+            ys = (y0 + t * 2 * half) / H * 2 - 1
+            grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij")[::-1], -1)[None]
+            for k in keys:
+                src = full.get(k)
+                if src is None:
+                    continue
+                mode = "bilinear" if k in ("rgb", "mask") else "nearest"
+                pad = "border" if k == "rgb" else "zeros"
+                img = F.grid_sample(src[i:i + 1].permute(0, 3, 1, 2), grid, mode=mode, padding_mode=pad, align_corners=False)
+                if k == "rgb":  # outside the photo: white background
+                    inside = ((grid.abs() <= 1).all(-1)).float()[:, None]
+                    img = img * inside + (1 - inside)
+                keys[k].append(img.permute(0, 2, 3, 1)[0])
+    out = {k: (torch.stack(v) if v else None) for k, v in keys.items()}
+    out["cameras"] = Cameras.cat(views)
+    idx = torch.tensor(idx, device=batch["pose"].device)
+    for k in ("pose", "expression", "transl"):
+        out[k] = batch[k][idx]
+    out["has_normal"] = batch["has_normal"][idx] if batch.get("has_normal") is not None else None
+    out["has_depth"] = batch["has_depth"][idx] if batch.get("has_depth") is not None else None
+    return out
+
+
+def _view_losses(out, tgt: dict, cfg, perceptual) -> dict[str, torch.Tensor]:
+    from havefun import losses as L
+
+    lw = cfg.loss
+    terms = {}
+    if lw.rgb > 0:
+        terms["rgb"] = lw.rgb * L.mse(out.rgb, tgt["rgb"])
+    if lw.perceptual > 0:
+        terms["perceptual"] = lw.perceptual * perceptual(out.rgb, tgt["rgb"])
+    if lw.mask > 0:
+        terms["mask"] = lw.mask * L.mask_loss(out.mask, tgt["mask"])
+    if lw.normal > 0 and tgt.get("normal") is not None:
+        valid = (tgt["mask"] > 0.5).float() * (out.mask.detach() > 0.5).float()
+        if tgt.get("has_normal") is not None:
+            valid = valid * tgt["has_normal"].float().reshape(-1, 1, 1, 1)
+        terms["normal"] = lw.normal * L.normal_loss(out.normal, tgt["normal"], valid)
+    if lw.depth > 0 and tgt.get("depth") is not None:
+        valid = (tgt["mask"] > 0.5).float() * (out.mask.detach() > 0.5).float() * (tgt["depth"] > 0).float()
+        if tgt.get("has_depth") is not None:
+            valid = valid * tgt["has_depth"].float().reshape(-1, 1, 1, 1)
+        terms["depth"] = lw.depth * L.depth_loss(out.depth, tgt["depth"], valid)
+    return terms
+
+
+def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, gen_state) -> None:
+    from havefun.io import atomic_path
+
+    state = {
+        "step": step,
+        "avatar": avatar.state(),
+        "optimizer": opt.state_dict(),
+        "scheduler": sched.state_dict(),
+        "log": log_rows,
+        "rng": gen_state,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def _write_renders(run_dir: Path, avatar, tgt: dict) -> None:
+    import imageio.v3 as iio
+
+    from havefun.io import atomic_path
+
+    with torch.no_grad():
+        out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"])
+    rows = [np.concatenate([out.rgb[i].cpu().numpy(), tgt["rgb"][i].cpu().numpy()], 1) for i in range(len(tgt["cameras"]))]
+    img = (np.clip(np.concatenate(rows, 0), 0, 1) * 255).round().astype(np.uint8)
+    (run_dir / "renders").mkdir(parents=True, exist_ok=True)
+    with atomic_path(run_dir / "renders" / "train_views.png") as tmp:
+        iio.imwrite(tmp, img)
+
+
+def reconstruct(cfg: ReconstructConfig) -> Path:
+    """Run (or resume) one reconstruction; returns the run folder."""
+    from omegaconf import OmegaConf
+
+    from havefun.avatar import Avatar
+    from havefun.body import load_model
+    from havefun.data.loader import DatasetError, load_subject
+    from havefun.geometry import EmptySurfaceError, laplacian_normal_loss, sdf_reg_loss
+    from havefun.io import atomic_path, write_json_atomic
+    from havefun.losses import Perceptual
+
+    validate_reconstruct(cfg)
+    device = resolve_device(cfg.device)
+    run_dir = Path(cfg.out_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    t_start = time.time()
+
+    try:
+        subject = load_subject(cfg.data.subject_dir, shots=cfg.data.shots, splits=("train",))
+    except DatasetError as e:
+        raise ReconstructionError(f"cannot read the subject: {e}") from e
+    if subject.meta.kind != cfg.kind:
+        raise ReconstructionError(
+            f"the subject at {cfg.data.subject_dir} is a {subject.meta.kind!r} but the config is for {cfg.kind!r}; pass subject={subject.meta.kind}"
+        )
+    batch = subject.batch("train", n=cfg.data.shots, device=device)
+    full = dict(batch)
+    tgt = prepare_views(batch, cfg.data.resolution)
+    model = load_model(cfg.kind, device=device)
+    model.check_inputs = False
+    shape = torch.as_tensor(subject.meta.shape, dtype=torch.float32, device=device)
+    crops = None
+    if cfg.kind == "body" and cfg.loss.crops:
+        crops = crop_views(model, tgt, shape[None], cfg.loss.crop_resolution, full)
+
+    torch.manual_seed(cfg.optim.seed)
+    avatar = Avatar(model, shape, _avatar_config(cfg)).to(device)
+    perceptual = Perceptual()
+    groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr, "name": "table"},
+              {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp, "name": "mlp"}]
+    if avatar.geometry_parameters():
+        groups.append({"params": avatar.geometry_parameters(), "lr": cfg.optim.lr_geometry, "name": "geometry"})
+    opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.optim.milestones), gamma=cfg.optim.gamma)
+    gen = torch.Generator(device="cpu").manual_seed(cfg.optim.seed)
+    guidance = _make_guidance(cfg, tgt, device)
+
+    ckpt_path = run_dir / "checkpoint.pt"
+    log_rows: list[dict] = []
+    start = 0
+    if cfg.resume and ckpt_path.is_file():
+        try:
+            state = torch.load(ckpt_path, map_location=device, weights_only=False)
+            avatar.load_state_dict({**{k: v for k, v in avatar.state_dict().items() if k.startswith("model.")}, **state["avatar"]["state_dict"]})
+            opt.load_state_dict(state["optimizer"])
+            sched.load_state_dict(state["scheduler"])
+            gen.set_state(state["rng"])
+            log_rows = state["log"]
+            start = int(state["step"])
+            print(f"[reconstruct] resuming {run_dir} from step {start}", file=sys.stderr)
+        except Exception as e:  # noqa: BLE001
+            raise ReconstructionError(f"{ckpt_path} exists but cannot be resumed ({type(e).__name__}: {e}); delete it to start over") from e
+
+    with atomic_path(run_dir / "config.yaml") as tmp:
+        tmp.write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
+
+    from tqdm import tqdm
+
+    iters = cfg.optim.iterations
+    bar = tqdm(range(start, iters), initial=start, total=iters, disable=not cfg.progress, desc="reconstruct", file=sys.stderr)
+    last_good = start
+    step = start
+    for step in bar:
+        if cfg.stop_after is not None and step >= cfg.stop_after:
+            break
+        try:
+            mesh = avatar.extract(where=f"iteration {step}")
+        except EmptySurfaceError as e:
+            raise ReconstructionError(f"the surface vanished at iteration {step} ({e}); last good checkpoint: {ckpt_path if last_good else 'none'}") from e
+        terms = {}
+        out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
+        terms.update(_view_losses(out, tgt, cfg, perceptual))
+        if crops is not None:
+            oc = avatar.render(crops["cameras"], crops["pose"], crops["expression"], crops["transl"], mesh=mesh)
+            for k, v in _view_losses(oc, crops, cfg, perceptual).items():
+                terms["crop_" + k] = cfg.loss.crop_weight * v
+        if cfg.loss.lap > 0 and avatar.dmtet is not None:
+            terms["lap"] = cfg.loss.lap * laplacian_normal_loss(mesh.verts, mesh.faces)
+        if cfg.loss.sdf_reg > 0 and avatar.dmtet is not None:
+            w = cfg.loss.sdf_reg * max(0.0, 1.0 - step / iters)
+            terms["sdf_reg"] = w * sdf_reg_loss(avatar.dmtet.sdf, avatar.dmtet.edges)
+        if guidance is not None and step >= cfg.guidance.start and (step - cfg.guidance.start) % cfg.guidance.every == 0:
+            terms["sds"] = guidance.step(avatar, mesh, tgt, step, iters, gen)
+        total = sum(terms.values())
+        if not torch.isfinite(total):
+            bad = [k for k, v in terms.items() if not torch.isfinite(v)]
+            raise ReconstructionError(
+                f"non-finite loss at iteration {step} (terms {bad}); the last good checkpoint is {ckpt_path if ckpt_path.exists() else 'none yet'}"
+            )
+        opt.zero_grad(set_to_none=True)
+        total.backward()
+        opt.step()
+        sched.step()
+        if step % cfg.optim.log_every == 0 or step == iters - 1:
+            row = {"step": step, "total": float(total.detach()), **{k: float(v.detach()) for k, v in terms.items()}, "verts": mesh.verts.shape[0]}
+            log_rows.append(row)
+            bar.set_postfix({k: f"{v:.4f}" for k, v in row.items() if k not in ("step", "verts")})
+        if (step + 1) % cfg.optim.checkpoint_every == 0:
+            _save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state())
+            last_good = step + 1
+    else:
+        step = iters
+    bar.close()
+    if cfg.stop_after is not None and step < iters:
+        return run_dir  # stopped as if killed: leave the checkpoint, no final artifacts
+
+    avatar.save(run_dir / "avatar.pt")
+    _write_losses(run_dir / "losses.csv", log_rows)
+    _write_renders(run_dir, avatar, tgt)
+    mesh = avatar.extract()
+    write_json_atomic(run_dir / "meta.json", {
+        "subject": str(cfg.data.subject_dir),
+        "kind": cfg.kind,
+        "method": cfg.method,
+        "shots": cfg.data.shots,
+        "iterations": iters,
+        "perceptual": perceptual.describe(),
+        "guidance": cfg.guidance.backend,
+        "lambda_sds": guidance.lambda_sds if guidance is not None else 0.0,
+        "device": str(device),
+        "seconds": time.time() - t_start,
+        "mesh": {"verts": int(mesh.verts.shape[0]), "faces": int(mesh.faces.shape[0])},
+        "train_resolution": tgt["cameras"].width,
+    })
+    return run_dir
+
+
+def _avatar_config(cfg: ReconstructConfig):
+    from havefun.avatar import AvatarConfig
+
+    m = cfg.model
+    return AvatarConfig(method=cfg.method, grid=str(m.grid), grid_shape=m.grid_shape, margin=m.margin, max_disp_cells=m.max_disp_cells, texture=m.texture)
+
+
+def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):
+    if cfg.guidance.backend == "none":
+        return None
+    from havefun.guidance.driver import SDSDriver
+
+    return SDSDriver(cfg, tgt, device)
+
+
+def _write_losses(path: Path, rows: list[dict]) -> None:
+    from havefun.io import atomic_path
+
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow(r)
+
+
+# ------------------------------------------------------------------------------------------ Hydra app
+register_configs()
+
+
+def _hydra_main():
+    import hydra
+    from omegaconf import OmegaConf
+
+    @hydra.main(version_base="1.3", config_path="../configs", config_name="reconstruct")
+    def _app(cfg) -> None:
+        obj = OmegaConf.to_object(cfg)
+        try:
+            run = reconstruct(obj)
+        except (ReconstructionError, ValueError, FileNotFoundError) as e:
+            print(f"reconstruct: error: {e}", file=sys.stderr)
+            raise SystemExit(1) from None
+        print(run)
+
+    return _app
+
+
+def main() -> None:
+    _hydra_main()()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""The reconstruction app: outputs, baselines, resume equivalence, guards, config errors; evaluation."""
+
+import json
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from havefun.body import load_model
+from havefun.config import register_configs
+from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject
+from havefun.reconstruct import ReconstructionError, reconstruct
+
+CONFIGS = str((__import__("pathlib").Path(__file__).parents[1] / "configs").resolve())
+register_configs()
+
+
+@pytest.fixture(scope="module")
+def hand_subject(tmp_path_factory):
+    cfg = BenchmarkConfig(kind="hand", resolution=48, supersample=1, n_train=2, n_eval=3, texture_resolution=64, noise=NoiseConfig(level=0.0))
+    return generate_subject(load_model("hand"), "hand", 21, tmp_path_factory.mktemp("subj") / "hand", cfg)
+
+
+@pytest.fixture(scope="module")
+def body_subject(tmp_path_factory):
+    cfg = BenchmarkConfig(kind="body", resolution=48, supersample=1, n_train=2, n_eval=2, texture_resolution=64, noise=NoiseConfig(level=1.0))
+    return generate_subject(load_model("body"), "body", 22, tmp_path_factory.mktemp("subj") / "body", cfg)
+
+
+def _cfg(subject_dir, out_dir, *overrides, kind="hand"):
+    with initialize_config_dir(version_base="1.3", config_dir=CONFIGS):
+        cfg = compose("reconstruct", overrides=[f"data.subject_dir={subject_dir}", f"out_dir={out_dir}", f"subject={kind}",
+                                                "preset=test", "data.shots=2", "progress=false", *overrides])
+    return OmegaConf.to_object(cfg)
+
+
+def test_run_outputs_and_evaluation(hand_subject, tmp_path):
+    from havefun.config import EvaluateConfig
+    from havefun.evaluate import evaluate
+
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run"))
+    for name in ("avatar.pt", "checkpoint.pt", "config.yaml", "losses.csv", "meta.json", "renders/train_views.png"):
+        assert (run / name).is_file(), name
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["kind"] == "hand" and meta["shots"] == 2 and meta["perceptual"]["name"] in ("ssim", "lpips-vgg")
+    rows = (run / "losses.csv").read_text().splitlines()
+    assert rows[0].startswith("step,total") and len(rows) == 1 + 6  # log_every 1
+    assert "lap" in rows[0]  # the hand's Laplacian normal loss is on
+    m = evaluate(EvaluateConfig(run_dir=str(run)))
+    assert m["n_views"] == 3 and 5.0 < m["psnr"]["mean"] < 100.0 and 0 < m["ssim"]["mean"] <= 1
+    assert (run / "eval" / "metrics.json").is_file() and (run / "eval" / "eval_grid.png").is_file()
+    saved = json.loads((run / "eval" / "metrics.json").read_text())
+    assert saved["metrics"]["lpips"]["mean"] is None or saved["metrics"]["lpips"]["mean"] >= 0
+
+
+def test_losses_decrease(hand_subject, tmp_path):
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=25", "optim.log_every=1"))
+    import csv
+
+    rows = list(csv.DictReader(open(run / "losses.csv")))
+    first = sum(float(r["rgb"]) for r in rows[:3]) / 3
+    last = sum(float(r["rgb"]) for r in rows[-3:]) / 3
+    assert last < 0.8 * first
+
+
+@pytest.mark.parametrize("method", ["template", "static"])
+def test_baselines_run(method, hand_subject, tmp_path):
+    run = reconstruct(_cfg(hand_subject, tmp_path / method, f"method={method}"))
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["method"] == method
+    if method == "template":
+        assert meta["mesh"]["verts"] == load_model("hand").num_verts
+
+
+def test_body_with_crops(body_subject, tmp_path):
+    run = reconstruct(_cfg(body_subject, tmp_path / "b", "optim.iterations=2", kind="body"))
+    header = (run / "losses.csv").read_text().splitlines()[0]
+    assert "crop_rgb" in header and "normal" in header and "depth" in header
+
+
+def test_resume_matches_unbroken_run(hand_subject, tmp_path):
+    a = reconstruct(_cfg(hand_subject, tmp_path / "a"))
+    b_dir = tmp_path / "b"
+    reconstruct(_cfg(hand_subject, b_dir, "stop_after=3"))  # "killed" after 3 steps: only the checkpoint
+    assert (b_dir / "checkpoint.pt").is_file() and not (b_dir / "avatar.pt").exists()
+    b = reconstruct(_cfg(hand_subject, b_dir))  # resumes at step 3
+    sa = torch.load(a / "avatar.pt", weights_only=False)["state_dict"]
+    sb = torch.load(b / "avatar.pt", weights_only=False)["state_dict"]
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        torch.testing.assert_close(sa[k], sb[k], rtol=1e-5, atol=1e-6, msg=k)
+
+
+def test_nan_guard_keeps_checkpoint(hand_subject, tmp_path, monkeypatch):
+    import havefun.losses as L
+
+    real = L.mask_loss
+    calls = {"n": 0}
+
+    def flaky(pred, gt):
+        calls["n"] += 1
+        out = real(pred, gt)
+        return out * float("nan") if calls["n"] > 4 else out
+
+    monkeypatch.setattr(L, "mask_loss", flaky)
+    with pytest.raises(ReconstructionError, match="non-finite loss at iteration 4"):
+        reconstruct(_cfg(hand_subject, tmp_path / "nan"))
+    assert (tmp_path / "nan" / "checkpoint.pt").is_file()  # step-3 checkpoint survives
+
+
+def test_empty_surface_guard(hand_subject, tmp_path, monkeypatch):
+    from havefun.geometry import DMTet
+
+    real = DMTet.forward
+    calls = {"n": 0}
+
+    def vanish(self):
+        calls["n"] += 1
+        if calls["n"] > 4:
+            with torch.no_grad():
+                self.sdf.fill_(1.0)  # everything outside: nothing to extract
+        return real(self)
+
+    monkeypatch.setattr(DMTet, "forward", vanish)
+    with pytest.raises(ReconstructionError, match="surface vanished at iteration 4"):
+        reconstruct(_cfg(hand_subject, tmp_path / "empty"))
+    assert (tmp_path / "empty" / "checkpoint.pt").is_file()
+
+
+def test_config_errors(hand_subject, tmp_path):
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException):
+        _cfg(hand_subject, tmp_path, "loss.lamda_sds=0.1")  # typo
+    with pytest.raises(ConfigCompositionException):
+        _cfg(hand_subject, tmp_path, "optim.iterations=many")
+    with pytest.raises(ValueError, match="data.shots"):
+        reconstruct(_cfg(hand_subject, tmp_path / "x", "data.shots=9"))
+    with pytest.raises(ValueError, match="method"):
+        reconstruct(_cfg(hand_subject, tmp_path / "x", "method=nerf"))
+    with pytest.raises(ReconstructionError, match="pass subject=hand"):
+        reconstruct(_cfg(hand_subject, tmp_path / "x", kind="body"))
+    with pytest.raises(ReconstructionError, match="cannot read the subject"):
+        reconstruct(_cfg(tmp_path / "missing", tmp_path / "x"))
+    with pytest.raises(ReconstructionError, match="cannot read the subject"):
+        reconstruct(_cfg(hand_subject, tmp_path / "x", "data.shots=3"))  # only 2 training images
