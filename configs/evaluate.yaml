@@ -1,13 +1,14 @@
 # python -m havefun.evaluate run_dir=RUN [subject_dir=DIR] [out_dir=DIR]
 defaults:
   - evaluate_schema
+  - override hydra/job_logging: stdout
   - _self_
 
 run_dir: ???
 
 hydra:
   run:
-    dir: ${run_dir}/eval
+    dir: .
   output_subdir: null
   job:
     chdir: false

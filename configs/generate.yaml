@@ -1,0 +1,12 @@
+# python -m havefun.generate kind=body split=eval index=0 out_dir=DIR [resolution=512] [noise_level=1]
+defaults:
+  - generate_schema
+  - override hydra/job_logging: stdout
+  - _self_
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

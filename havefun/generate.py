@@ -1,0 +1,68 @@
+"""Generate one FS-Anny benchmark subject: a Hydra app over :mod:`havefun.data.benchmark`.
+
+``python -m havefun.generate kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000``
+
+(``python -m havefun.data.benchmark`` generates whole splits from the command line.)
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+from omegaconf import MISSING
+
+__all__ = ["GenerateConfig", "main"]
+
+
+@dataclass
+class GenerateConfig:
+    kind: str = MISSING  # body | hand
+    split: str = "eval"  # eval | prior
+    index: int = 0
+    out_dir: str = MISSING
+    resolution: int = 512
+    supersample: int = 2
+    n_eval: int = 24
+    texture_resolution: int = 1024
+    shading: bool = True
+    noise_level: float = 0.0
+    overwrite: bool = True
+
+
+def generate(cfg: GenerateConfig):
+    from havefun.body import load_model
+    from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject, subject_name, subject_seed
+
+    bcfg = BenchmarkConfig(kind=cfg.kind, resolution=cfg.resolution, supersample=cfg.supersample, n_eval=cfg.n_eval,
+                           texture_resolution=cfg.texture_resolution, shading=cfg.shading, noise=NoiseConfig(level=cfg.noise_level))
+    name = subject_name(cfg.kind, cfg.split, cfg.index)
+    return generate_subject(load_model(cfg.kind), cfg.kind, subject_seed(cfg.split, cfg.index), cfg.out_dir, bcfg, name=name, overwrite=cfg.overwrite)
+
+
+def _register():
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
+
+
+_register()
+
+
+def main() -> None:
+    import hydra
+    from omegaconf import OmegaConf
+
+    @hydra.main(version_base="1.3", config_path="../configs", config_name="generate")
+    def _app(cfg) -> None:
+        try:
+            print(generate(OmegaConf.to_object(cfg)))
+        except ValueError as e:
+            print(f"generate: error: {e}", file=sys.stderr)
+            raise SystemExit(1) from None
+
+    _app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+# FS-Anny benchmark subjects (havefun.generate): 8 training images, 24 evaluation views.
+
+
+rule generate_subject:
+    output:
+        subject=directory("results/benchmark/{subject}"),
+    log:
+        "results/logs/generate_subject/{subject}.log",
+    benchmark:
+        "results/timing/generate_subject/{subject}.tsv"
+    params:
+        kind=lambda w: subject_kind(w.subject),
+        index=lambda w: subject_index(w.subject),
+        split=lambda w: w.subject.split("_")[1],
+        b=config["benchmark"],
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.generate kind={params.kind} split={params.split} index={params.index}"
+        " out_dir={output.subject} resolution={params.b[resolution]} supersample={params.b[supersample]}"
+        " n_eval={params.b[n_eval]} texture_resolution={params.b[texture_resolution]}"
+        " noise_level={params.b[noise_level]} > {log} 2>&1"
+
+
+rule contact_sheet:
+    input:
+        subject="results/benchmark/{subject}",
+    output:
+        report("results/benchmark/{subject}.sheet.png", caption="../workflow/report/contact_sheet.rst", category="Benchmark"),
+    log:
+        "results/logs/contact_sheet/{subject}.log",
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.data.contact_sheet {input.subject} {output} > {log} 2>&1"

@@ -1,0 +1,108 @@
+# Helpers of the workflow: functions only (no rules). See workflow/Snakefile.
+import os
+
+
+wildcard_constraints:
+    subject=r"(body|hand)_(eval|prior)_\d{3}",
+    kind=r"body|hand",
+    method=r"havefun|template|static",
+    shots=r"[1-8]",
+    variant=r"[A-Za-z0-9_.]+",
+
+
+PAPER_SDS = {2: 0.05, 4: 0.01, 8: 0.01}
+
+
+def subjects(kind):
+    n = config["benchmark"][f"{kind}_subjects"]
+    return [f"{kind}_eval_{i:03d}" for i in range(n)]
+
+
+def subject_kind(subject):
+    return subject.split("_")[0]
+
+
+def subject_index(subject):
+    return int(subject.split("_")[-1])
+
+
+def variant_overrides(variant):
+    """Hydra overrides of a variant name: base | sds<λ> | lap<λ> | normal | depth | none | normal_depth, joined by _."""
+    if variant in ("base", "normal_depth"):
+        return []
+    if variant == "normal":
+        return ["loss.depth=0"]
+    if variant == "depth":
+        return ["loss.normal=0"]
+    if variant == "none":
+        return ["loss.normal=0", "loss.depth=0"]
+    out = []
+    for tok in variant.split("_"):
+        if tok.startswith("sds"):
+            out.append(f"loss.lambda_sds={float(tok[3:])}")
+        elif tok.startswith("lap"):
+            out.append(f"loss.lap={float(tok[3:])}")
+        else:
+            raise ValueError(f"unknown variant token {tok!r} in {variant!r}")
+    return out
+
+
+def guidance_on():
+    return config.get("guidance", {}).get("backend", "none") != "none"
+
+
+def reconstruct_overrides(wildcards):
+    kind = subject_kind(wildcards.subject)
+    ov = [
+        f"subject={kind}",
+        f"preset={config['preset']}",
+        f"method={wildcards.method}",
+        f"data.shots={wildcards.shots}",
+        f"device={config.get('device', 'auto')}",
+        "progress=false",
+        f"tag={wildcards.variant}",
+    ]
+    if guidance_on() and wildcards.method == "havefun":
+        ov += ["guidance=own", f"guidance.checkpoint=results/prior/{kind}/prior.pt"]
+    ov += variant_overrides(wildcards.variant)
+    ov += list(config.get("reconstruct_overrides", []))
+    return " ".join(f"'{o}'" for o in ov)
+
+
+def prior_input(wildcards):
+    if guidance_on() and wildcards.method == "havefun":
+        return f"results/prior/{subject_kind(wildcards.subject)}/prior.pt"
+    return []
+
+
+def metrics(subject, method, shots, variant="base"):
+    return f"results/evaluate/{subject}/{method}/{shots}shot/{variant}/metrics.json"
+
+
+TABLE_RUNS = {
+    # table -> list of (kind, method, shots, variant)
+    "comparison": lambda: [(k, "havefun", s, "base") for k in ("body", "hand") for s in config["shots"]]
+    + [(k, b, s, "base") for k in ("body", "hand") for b in config.get("baselines", []) for s in config.get("baseline_shots", [4])],
+    "ablation_sds": lambda: [("body", "havefun", 4, f"sds{x}") for x in ("0", "0.01", "0.05", "1")],
+    "ablation_hand": lambda: [("hand", "havefun", 2, v) for v in ("sds0_lap1", "sds0.01_lap1", "sds0.05_lap1", "sds1_lap1", "sds0.05_lap0", "sds0.05_lap5")],
+    "ablation_normal_depth": lambda: [("body", "havefun", 4, v) for v in ("normal_depth", "normal", "depth", "none")],
+    "sds_8shot": lambda: [("body", "havefun", 8, f"sds{x}") for x in ("0", "0.01", "1")],
+}
+
+
+def table_inputs(table):
+    out = []
+    for kind, method, shots, variant in TABLE_RUNS[table]():
+        for subj in subjects(kind):
+            out.append(metrics(subj, method, shots, variant))
+    return out
+
+
+def enabled_tables():
+    return [t for t, on in config.get("tables", {}).items() if on and table_inputs(t)]
+
+
+def get_final_output():
+    out = [f"results/tables/{t}.md" for t in enabled_tables()]
+    out.append("results/tables/stage_costs.md")
+    return out

@@ -1,0 +1,30 @@
+# Few-shot reconstruction (havefun.reconstruct): one run per subject, method, shots and variant.
+
+
+rule reconstruct:
+    input:
+        subject="results/benchmark/{subject}",
+        prior=prior_input,
+    output:
+        avatar="results/reconstruct/{subject}/{method}/{shots}shot/{variant}/avatar.pt",
+        losses="results/reconstruct/{subject}/{method}/{shots}shot/{variant}/losses.csv",
+        renders=report(
+            "results/reconstruct/{subject}/{method}/{shots}shot/{variant}/renders/train_views.png",
+            caption="../workflow/report/train_views.rst",
+            category="Reconstruction",
+            subcategory="{subject}",
+        ),
+    log:
+        "results/logs/reconstruct/{subject}/{method}_{shots}shot_{variant}.log",
+    benchmark:
+        "results/timing/reconstruct/{subject}/{method}_{shots}shot_{variant}.tsv"
+    params:
+        out_dir=lambda w, output: os.path.dirname(output.avatar),
+        overrides=reconstruct_overrides,
+    resources:
+        gpu=1 if config["preset"] == "paper" else 0,
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.reconstruct data.subject_dir={input.subject} out_dir={params.out_dir}"
+        " {params.overrides} > {log} 2>&1"

@@ -1,0 +1,32 @@
+# The paper's tables (havefun.tables), Markdown + CSV, and the per-stage cost table.
+
+
+rule table:
+    input:
+        lambda w: table_inputs(w.table),
+    output:
+        md=report("results/tables/{table}.md", caption="../workflow/report/table.rst", category="Tables"),
+        csv="results/tables/{table}.csv",
+    wildcard_constraints:
+        table="|".join(TABLE_RUNS),
+    log:
+        "results/logs/table/{table}.log",
+    params:
+        inputs=lambda w, input: ",".join(input),
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.tables table={wildcards.table} 'inputs=[{params.inputs}]' out_dir=results/tables > {log} 2>&1"
+
+
+rule stage_costs:
+    input:
+        [f"results/tables/{t}.md" for t in enabled_tables()],
+    output:
+        md=report("results/tables/stage_costs.md", caption="../workflow/report/stage_costs.rst", category="Tables"),
+    log:
+        "results/logs/stage_costs.log",
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.tables table=stage_costs 'inputs=[results/timing]' out_dir=results/tables > {log} 2>&1"

@@ -1,0 +1,53 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: HaveFun workflow configuration
+type: object
+additionalProperties: false
+required: [preset, benchmark, shots]
+properties:
+  preset: {type: string, enum: [default, paper, test]}
+  device: {type: string, pattern: "^(auto|cpu|cuda(:[0-9]+)?)$", default: auto}
+  benchmark:
+    type: object
+    additionalProperties: false
+    required: [body_subjects, hand_subjects, resolution]
+    properties:
+      body_subjects: {type: integer, minimum: 0}
+      hand_subjects: {type: integer, minimum: 0}
+      resolution: {type: integer, minimum: 16}
+      supersample: {type: integer, minimum: 1, default: 2}
+      n_eval: {type: integer, minimum: 1, default: 24}
+      texture_resolution: {type: integer, minimum: 16, default: 1024}
+      noise_level: {type: number, minimum: 0, default: 0.0}
+  shots:
+    type: array
+    minItems: 1
+    items: {type: integer, minimum: 1, maximum: 8}
+  baselines:
+    type: array
+    items: {type: string, enum: [template, static]}
+    default: [template, static]
+  baseline_shots:
+    type: array
+    items: {type: integer, minimum: 1, maximum: 8}
+    default: [2, 4, 8]
+  guidance:
+    type: object
+    additionalProperties: false
+    properties:
+      backend: {type: string, enum: [none, own], default: none}
+    default: {backend: none}
+  tables:
+    type: object
+    additionalProperties: false
+    properties:
+      comparison: {type: boolean, default: true}
+      ablation_sds: {type: boolean, default: false}
+      ablation_hand: {type: boolean, default: false}
+      ablation_normal_depth: {type: boolean, default: false}
+      sds_8shot: {type: boolean, default: false}
+    default: {}
+  reconstruct_overrides:
+    description: extra Hydra overrides for every reconstruction (e.g. ["optim.iterations=50"])
+    type: array
+    items: {type: string}
+    default: []
