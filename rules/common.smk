@@ -103,6 +103,15 @@ def enabled_tables():
 
 
 def get_final_output():
+    """The tables, and every artifact they stand on (so that deleting any stage's output re-runs
+    that stage and what follows it: Snakemake does not regenerate a missing intermediate file
+    whose dependants are up to date unless it is requested)."""
     out = [f"results/tables/{t}.md" for t in enabled_tables()]
     out.append("results/tables/stage_costs.md")
+    runs = sorted({m for t in enabled_tables() for m in table_inputs(t)})
+    for m in runs:
+        run = os.path.dirname(m).replace("results/evaluate/", "results/reconstruct/", 1)
+        out += [m, os.path.join(os.path.dirname(m), "eval_grid.png"), os.path.join(run, "avatar.pt"), os.path.join(run, "renders", "train_views.png")]
+    subs = sorted({m.split("/")[2] for m in runs})
+    out += [f"results/benchmark/{s}.sheet.png" for s in subs]
     return out
