@@ -1,0 +1,154 @@
+"""Render a (posed) triangle mesh to RGB, mask, depth and normal images.
+
+Built only from the rasterizer's primitives (``rasterize``, ``interpolate``, ``antialias``), so every
+output is differentiable w.r.t. vertex positions and colours, silhouettes included.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import torch
+import torch.nn.functional as F
+
+from havefun.render.camera import Cameras
+from havefun.render.rasterize import antialias, interpolate, rasterize
+
+__all__ = ["vertex_normals", "face_normals", "sample_texture", "render_mesh", "RenderOutput", "lambert_shading"]
+
+
+def face_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Unnormalised face normals ``[..., F, 3]`` (length = 2 × area), right-hand rule."""
+    f = faces.long()
+    v0, v1, v2 = verts[..., f[:, 0], :], verts[..., f[:, 1], :], verts[..., f[:, 2], :]
+    return torch.cross(v1 - v0, v2 - v0, dim=-1)
+
+
+def vertex_normals(verts: torch.Tensor, faces: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """Area-weighted unit vertex normals ``[..., V, 3]`` of ``verts [..., V, 3]``, ``faces [F, 3]``."""
+    fn = face_normals(verts, faces)
+    f = faces.long()
+    vn = torch.zeros_like(verts)
+    for k in range(3):
+        vn = vn.index_add(-2, f[:, k], fn)
+    return vn / vn.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+
+def sample_texture(texture: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Bilinear lookup of ``texture [Ht, Wt, C]`` (or ``[B, Ht, Wt, C]``) at ``uv [B, H, W, 2]``.
+
+    ``uv`` in ``[0, 1]`` with ``v = 0`` at the bottom row of the texture image (the OBJ/glTF-from-OBJ
+    convention Anny's UVs follow); wraps nothing, clamps at the border.
+    """
+    if texture.ndim == 3:
+        texture = texture[None].expand(uv.shape[0], -1, -1, -1)
+    grid = torch.stack([uv[..., 0] * 2.0 - 1.0, (1.0 - uv[..., 1]) * 2.0 - 1.0], dim=-1)
+    out = F.grid_sample(
+        texture.permute(0, 3, 1, 2), grid, mode="bilinear", padding_mode="border", align_corners=False
+    )
+    return out.permute(0, 2, 3, 1)
+
+
+def lambert_shading(
+    normals: torch.Tensor,
+    light_dirs: torch.Tensor,
+    light_colors: torch.Tensor,
+    ambient: float,
+) -> torch.Tensor:
+    """Lambertian irradiance ``[..., 3]`` for unit ``normals [..., 3]`` under directional lights.
+
+    ``light_dirs [L, 3]`` point from the surface towards the lights (world frame), ``light_colors
+    [L, 3]``; ``ambient`` is added to every channel.
+    """
+    d = light_dirs / light_dirs.norm(dim=-1, keepdim=True)
+    cos = (normals[..., None, :] * d).sum(-1).clamp_min(0.0)  # [..., L]
+    return ambient + cos @ light_colors
+
+
+@dataclass
+class RenderOutput:
+    """Images of one render call (``B`` views, ``H × W`` pixels).
+
+    rgb: ``[B, H, W, 3]`` composited over the background; mask: ``[B, H, W, 1]`` coverage
+    (antialiased when requested); depth: ``[B, H, W, 1]`` camera-space z in metres (0 on the
+    background); normal: ``[B, H, W, 3]`` unit world normals (0 on the background);
+    rast: the rasterizer output ``[B, H, W, 4]``.
+    """
+
+    rgb: torch.Tensor
+    mask: torch.Tensor
+    depth: torch.Tensor
+    normal: torch.Tensor
+    rast: torch.Tensor
+
+
+def render_mesh(
+    verts: torch.Tensor,
+    faces: torch.Tensor,
+    cameras: Cameras,
+    *,
+    vertex_colors: Optional[torch.Tensor] = None,
+    uv: Optional[torch.Tensor] = None,
+    face_uv: Optional[torch.Tensor] = None,
+    texture: Optional[torch.Tensor] = None,
+    color_fn: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
+    canonical: Optional[torch.Tensor] = None,
+    background=(1.0, 1.0, 1.0),
+    antialias_edges: bool = True,
+    lights: Optional[tuple[torch.Tensor, torch.Tensor, float]] = None,
+) -> RenderOutput:
+    """Render ``verts`` (world coordinates, ``[V, 3]`` or one mesh per view ``[B, V, 3]``).
+
+    Colour comes from ``vertex_colors [V|B,V, 3]``; or from ``texture [Ht, Wt, 3]`` through
+    ``uv [T, 2]`` and ``face_uv [F, 3]``; or from a colour field ``color_fn(points [N, 3]) -> [N, 3]``
+    queried at each covered pixel's point of ``canonical [V, 3]`` (the mesh in its canonical space,
+    interpolated with the posed mesh's barycentrics: the texture-field lookup of paper Eq. 9);
+    with none of them, a flat grey. ``lights = (dirs [L,3], colors [L,3], ambient)`` multiplies the
+    colour by Lambertian irradiance (world normals).
+    """
+    B = len(cameras)
+    if verts.ndim == 2:
+        verts = verts[None].expand(B, -1, -1)
+    if verts.ndim != 3 or verts.shape[0] != B or verts.shape[-1] != 3:
+        raise ValueError(f"render_mesh(): verts must be [V, 3] or [{B}, V, 3], got {tuple(verts.shape)}")
+    faces_i32 = faces.to(device=verts.device, dtype=torch.int32).contiguous()
+    pos_clip = cameras.project(verts).contiguous()
+    rast = rasterize(pos_clip, faces_i32, cameras.resolution)
+    covered = (rast[..., 3:4] > 0).to(verts.dtype)
+
+    if texture is not None:
+        if uv is None or face_uv is None:
+            raise ValueError("render_mesh(): a texture needs uv [T, 2] and face_uv [F, 3]")
+        uv_img = interpolate(uv.to(verts.dtype).contiguous(), rast, face_uv.to(torch.int32).contiguous())
+        color = sample_texture(texture.to(verts.dtype), uv_img)
+    elif color_fn is not None:
+        if canonical is None:
+            raise ValueError("render_mesh(): color_fn needs canonical [V, 3] points to query it at")
+        points = interpolate(canonical.to(verts.dtype).contiguous(), rast, faces_i32)
+        hit = rast[..., 3] > 0
+        color = torch.zeros(*rast.shape[:3], 3, dtype=verts.dtype, device=verts.device)
+        if bool(hit.any()):
+            color = color.index_put((hit,), color_fn(points[hit]).to(verts.dtype))
+    elif vertex_colors is not None:
+        color = interpolate(vertex_colors.to(verts.dtype).contiguous(), rast, faces_i32)
+    else:
+        color = torch.full((*rast.shape[:3], 3), 0.7, dtype=verts.dtype, device=verts.device)
+
+    vn = vertex_normals(verts, faces_i32)
+    normal = interpolate(vn.contiguous(), rast, faces_i32)
+    normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-12) * covered
+    if lights is not None:
+        dirs, cols, amb = lights
+        color = color * lambert_shading(normal, dirs.to(verts), cols.to(verts), amb)
+
+    cam_z = cameras.world_to_camera(verts)[..., 2:3].contiguous()
+    depth = interpolate(cam_z, rast, faces_i32) * covered
+
+    bg = torch.as_tensor(background, dtype=verts.dtype, device=verts.device)
+    rgb = color * covered + bg * (1.0 - covered)
+    mask = covered
+    if antialias_edges:
+        rgb = antialias(rgb.contiguous(), rast, pos_clip, faces_i32)
+        mask = antialias(mask.contiguous(), rast, pos_clip, faces_i32)
+    return RenderOutput(rgb=rgb, mask=mask, depth=depth, normal=normal, rast=rast)
