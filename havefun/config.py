@@ -103,6 +103,7 @@ class ReconstructConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
     out_dir: str = MISSING
+    tag: str = ""  # a label of the run's variant (e.g. "sds=0.05,lap=1"), carried into meta.json and the tables
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     resume: bool = True  # continue from out_dir/checkpoint.pt when it exists
     progress: bool = True

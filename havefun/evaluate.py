@@ -85,7 +85,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     grid = image_grid(pred.cpu(), ev["rgb"].cpu())
     with atomic_path(out_dir / "eval_grid.png") as tmp:
         iio.imwrite(tmp, grid)
-    info = {"run_dir": str(run), "subject": str(subject_dir), "method": meta.get("method"), "shots": shots,
+    info = {"run_dir": str(run), "subject": str(subject_dir), "method": meta.get("method"), "variant": meta.get("variant", ""), "shots": shots,
             "kind": subject.meta.kind, "n_views": len(cams)}
     write_metrics_json(out_dir / "metrics.json", metrics, info)
     return metrics

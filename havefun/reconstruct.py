@@ -317,6 +317,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         "subject": str(cfg.data.subject_dir),
         "kind": cfg.kind,
         "method": cfg.method,
+        "variant": cfg.tag,
         "shots": cfg.data.shots,
         "iterations": iters,
         "perceptual": perceptual.describe(),
