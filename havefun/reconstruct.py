@@ -370,7 +370,14 @@ def _hydra_main():
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="reconstruct")
     def _app(cfg) -> None:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
         obj = OmegaConf.to_object(cfg)
+        hc = HydraConfig.get()
+        if hc.mode == RunMode.MULTIRUN:  # each job of a sweep gets its own run folder: out_dir/<overrides>
+            obj.out_dir = hc.runtime.output_dir
+            obj.tag = obj.tag or hc.job.override_dirname
         try:
             run = reconstruct(obj)
         except (ReconstructionError, ValueError, FileNotFoundError) as e:
