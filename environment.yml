@@ -22,6 +22,8 @@ dependencies:
       - "imageio>=2.30"
       - "pillow>=9.0"
       - "tqdm>=4.60"
+      - "xatlas>=0.0.11"
+      - "imageio-ffmpeg>=0.5"
       - "pytest>=8.0"
       - "scikit-image>=0.22"
       - "-e ."
