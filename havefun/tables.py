@@ -81,7 +81,7 @@ TITLES = {
 
 @dataclass
 class TablesConfig:
-    table: str = MISSING  # one of PAPER's keys
+    table: str = MISSING  # one of PAPER's keys, "stage_costs" or "summary"
     inputs: list[str] = field(default_factory=list)  # metrics.json files
     out_dir: str = MISSING
     name: Optional[str] = None  # file stem (default: the table name)
@@ -212,9 +212,46 @@ def stage_costs(inputs: list[str]) -> tuple[str, list[dict]]:
     return "\n".join(md) + "\n", rows
 
 
+def summary(inputs: list[str]) -> str:
+    """docs/RESULTS.md-style page: the given Markdown tables under a header naming the commit,
+    the machine and the date (what the pipeline ran on)."""
+    import os
+    import platform
+    import subprocess
+    import time
+
+    import torch
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).resolve().parents[1]).stdout.strip() or "unknown"
+    except OSError:
+        commit = "unknown"
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    parts = ["# Results", "", f"Produced by the pipeline (`snakemake`) at commit `{commit}` on {cpu} ({os.cpu_count()} cores, {gpu}), "
+             f"torch {torch.__version__}, {time.strftime('%Y-%m-%d')}.", ""]
+    for p in inputs:
+        parts += [Path(p).read_text().rstrip(), ""]
+    return "\n".join(parts)
+
+
 def write_table(cfg: TablesConfig) -> tuple[Path, Path]:
     from havefun.io import atomic_path
 
+    if cfg.table == "summary":
+        out = Path(cfg.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out / f"{cfg.name or 'RESULTS'}.md") as tmp:
+            tmp.write_text(summary(list(cfg.inputs)))
+        return out / f"{cfg.name or 'RESULTS'}.md", out / f"{cfg.name or 'RESULTS'}.md"
     if cfg.table == "stage_costs":
         md, rows = stage_costs(list(cfg.inputs))
     else:

@@ -107,7 +107,7 @@ def get_final_output():
     that stage and what follows it: Snakemake does not regenerate a missing intermediate file
     whose dependants are up to date unless it is requested)."""
     out = [f"results/tables/{t}.md" for t in enabled_tables()]
-    out.append("results/tables/stage_costs.md")
+    out += ["results/tables/stage_costs.md", "results/RESULTS.md"]
     runs = sorted({m for t in enabled_tables() for m in table_inputs(t)})
     for m in runs:
         run = os.path.dirname(m).replace("results/evaluate/", "results/reconstruct/", 1)

@@ -30,3 +30,18 @@ rule stage_costs:
         "../environment.yml"
     shell:
         "python -m havefun.tables table=stage_costs 'inputs=[results/timing]' out_dir=results/tables > {log} 2>&1"
+
+
+rule results_page:
+    input:
+        [f"results/tables/{t}.md" for t in enabled_tables()] + ["results/tables/stage_costs.md"],
+    output:
+        md="results/RESULTS.md",
+    log:
+        "results/logs/results_page.log",
+    params:
+        inputs=lambda w, input: ",".join(input),
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.tables table=summary 'inputs=[{params.inputs}]' out_dir=results name=RESULTS > {log} 2>&1"
