@@ -19,6 +19,9 @@ __all__ = ["wp", "init", "device_of", "to_wp", "launch", "stream_of"]
 
 import warp as wp  # noqa: E402  (re-exported)
 
+# Quiet before anything can initialise Warp (a kernel launch or wp.Mesh initialises it lazily).
+wp.config.quiet = os.environ.get("HAVEFUN_WARP_VERBOSE", "0") != "1"
+
 _LOCK = threading.Lock()
 _INITIALISED = False
 
