@@ -19,8 +19,10 @@ __all__ = ["wp", "init", "device_of", "to_wp", "launch", "stream_of"]
 
 import warp as wp  # noqa: E402  (re-exported)
 
-# Quiet before anything can initialise Warp (a kernel launch or wp.Mesh initialises it lazily).
-wp.config.quiet = os.environ.get("HAVEFUN_WARP_VERBOSE", "0") != "1"
+# Quiet (warnings and errors only) before anything can initialise Warp: a kernel launch or a
+# wp.Mesh initialises it lazily. HAVEFUN_WARP_VERBOSE=1 keeps Warp's start-up and module messages.
+if os.environ.get("HAVEFUN_WARP_VERBOSE", "0") != "1":
+    wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
 
 _LOCK = threading.Lock()
 _INITIALISED = False
@@ -34,7 +36,6 @@ def init() -> None:
     with _LOCK:
         if _INITIALISED:
             return
-        wp.config.quiet = os.environ.get("HAVEFUN_WARP_VERBOSE", "0") != "1"
         wp.init()
         _INITIALISED = True
 
