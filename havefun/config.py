@@ -13,13 +13,13 @@ from typing import Any, Optional
 from omegaconf import MISSING
 
 from havefun.avatar import TextureConfig
+from havefun.guidance.base import GuidanceConfig
 
 __all__ = [
     "DataConfig",
     "ModelConfig",
     "LossConfig",
     "OptimConfig",
-    "GuidanceSettings",
     "ReconstructConfig",
     "EvaluateConfig",
     "register_configs",
@@ -77,23 +77,6 @@ class OptimConfig:
 
 
 @dataclass
-class GuidanceSettings:
-    """Few-shot guidance (SDS). ``backend=none`` turns it off."""
-
-    backend: str = "none"  # none | own | zero123
-    checkpoint: Optional[str] = None  # the prior checkpoint (own: a .pt from train_prior; zero123: a diffusers folder)
-    every: int = 1  # an SDS step every K iterations
-    start: int = 0  # first iteration with SDS
-    resolution: int = 64  # render size of the novel views
-    n_views: int = 0  # novel views per step (0 = one per reference)
-    guidance_scale: float = 3.0
-    t_min: float = 0.02
-    t_max: float = 0.98
-    t_max_end: float = 0.5  # annealed linearly to this over the run
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
 class ReconstructConfig:
     kind: str = MISSING  # body | hand (set by the subject group; must match the data)
     method: str = "havefun"  # havefun | template | static
@@ -101,7 +84,7 @@ class ReconstructConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)  # havefun/guidance/base.py
     out_dir: str = MISSING
     tag: str = ""  # a label of the run's variant (e.g. "sds=0.05,lap=1"), carried into meta.json and the tables
     device: str = "auto"  # auto | cpu | cuda | cuda:N
@@ -144,12 +127,7 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
             problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
         problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
-    if cfg.guidance.backend not in ("none", "own", "zero123"):
-        problems.append(f"guidance.backend must be none, own or zero123, got {cfg.guidance.backend!r}")
-    if cfg.guidance.backend != "none" and not cfg.guidance.checkpoint:
-        problems.append(f"guidance.backend={cfg.guidance.backend} needs guidance.checkpoint (a path)")
-    if not (0.0 <= cfg.guidance.t_min < cfg.guidance.t_max <= 1.0):
-        problems.append("guidance: need 0 <= t_min < t_max <= 1")
+    # cfg.guidance (GuidanceConfig) validates itself when the config is instantiated
     if cfg.model.grid_shape not in ("cube", "box"):
         problems.append(f"model.grid_shape must be cube or box, got {cfg.model.grid_shape!r}")
     if cfg.device not in ("auto", "cpu", "cuda") and not cfg.device.startswith("cuda:"):

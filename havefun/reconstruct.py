@@ -284,7 +284,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         if cfg.loss.sdf_reg > 0 and avatar.dmtet is not None:
             w = cfg.loss.sdf_reg * max(0.0, 1.0 - step / iters)
             terms["sdf_reg"] = w * sdf_reg_loss(avatar.dmtet.sdf, avatar.dmtet.edges)
-        if guidance is not None and step >= cfg.guidance.start and (step - cfg.guidance.start) % cfg.guidance.every == 0:
+        if guidance is not None and cfg.guidance.active_at(step):
             terms["sds"] = guidance.step(avatar, mesh, tgt, step, iters, gen)
         total = sum(terms.values())
         if not torch.isfinite(total):

@@ -1,0 +1,86 @@
+"""Few-shot guidance inside the reconstruction loop (paper Eq. 12).
+
+Per guided step: for every reference image ``i`` a novel viewpoint is drawn
+(:func:`~havefun.guidance.base.sample_novel_views`), the avatar is rendered from it **in the pose
+of image i** (``Î_i^novel = G(R^novel, θ_i, ψ_i)``, paper Eq. 9), and all renders go through one
+batched SDS call of the prior conditioned on reference ``i`` and the relative viewpoint ΔR. The
+returned loss is ``λ_sds · L_sds`` (its gradient is ``λ_sds · w(t)(ε̂ − ε)`` into the renders).
+
+Reference viewpoints are measured from the cameras themselves (their position relative to the
+subject's centre), so real photos without a stored view work as the benchmarks do.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import torch
+
+from havefun.guidance.base import GuidanceConfig, default_lambda_sds, make_prior, relative_view, sample_novel_views
+
+__all__ = ["SDSDriver", "reference_views"]
+
+
+def _spherical(offset: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(polar°, azimuth°, radius) of offsets ``[N, 3]`` (conventions of havefun.render.camera)."""
+    r = offset.norm(dim=-1).clamp_min(1e-9)
+    polar = torch.rad2deg(torch.arccos((offset[:, 1] / r).clamp(-1, 1)))
+    azim = torch.rad2deg(torch.atan2(offset[:, 0], offset[:, 2]))
+    return polar, azim, r
+
+
+def reference_views(cameras, centres: torch.Tensor) -> torch.Tensor:
+    """``[N, 3]`` (polar°, azimuth°, radius) of each camera around its subject centre ``[N, 3]``."""
+    p, a, r = _spherical(cameras.centers - centres)
+    return torch.stack([p, a, r], -1)
+
+
+class SDSDriver:
+    """Owns the prior, the encoded references and the novel-view sampling of one run."""
+
+    def __init__(self, cfg, tgt: dict, device) -> None:
+        from dataclasses import replace
+
+        g: GuidanceConfig = cfg.guidance
+        self.gcfg = replace(g, lambda_sds=cfg.loss.lambda_sds if cfg.loss.lambda_sds is not None else g.lambda_sds)
+        self.device = torch.device(device)
+        self.prior = make_prior(self.gcfg, self.device)
+        shots = int(cfg.data.shots)
+        self.lambda_sds = float(self.gcfg.lambda_sds) if self.gcfg.lambda_sds is not None else default_lambda_sds(shots)
+        self.cond = self.prior.encode_reference(tgt["rgb"])
+        self.resolution = int(self.gcfg.resolution or self.prior.resolution)
+        self._centres: Optional[torch.Tensor] = None  # per image: the posed avatar's box centre
+
+    def _centres_of(self, avatar, mesh, tgt) -> torch.Tensor:
+        if self._centres is None:
+            with torch.no_grad():
+                posed = avatar.pose_vertices(mesh, tgt["pose"], tgt["expression"], tgt["transl"])
+                lo, hi = posed.min(1).values, posed.max(1).values
+                self._centres = (lo + hi) / 2
+        return self._centres
+
+    def step(self, avatar, mesh, tgt: dict, step: int, total: int, gen: torch.Generator) -> torch.Tensor:
+        """``λ_sds · L_sds`` for this iteration (a scalar with the SDS gradient)."""
+        from havefun.render import Cameras, cameras_from_spherical
+
+        if self.lambda_sds == 0.0:
+            return torch.zeros((), device=self.device)
+        cams = tgt["cameras"]
+        centres = self._centres_of(avatar, mesh, tgt)
+        ref = reference_views(cams, centres)
+        polar, azim, radius = sample_novel_views(ref.cpu(), None, gen, self.gcfg)
+        fov = 2.0 * math.degrees(math.atan(0.5 * cams.height / float(cams.K[0, 1, 1])))
+        novel = []
+        for i in range(len(cams)):
+            novel.append(cameras_from_spherical(float(polar[i]), float(azim[i]), float(radius[i]), target=tuple(centres[i].tolist()),
+                                                fov_y_deg=fov, width=self.resolution, height=self.resolution,
+                                                near=cams.near, far=cams.far))
+        ncams = Cameras.cat(novel).to(self.device)  # one novel view per reference, in its pose
+        out = avatar.render(ncams, tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
+        dv = relative_view(ref[:, 0], ref[:, 1], ref[:, 2], polar, azim, radius, radius_mode=self.prior.radius_mode,
+                           radius_scale=self.gcfg.delta_radius_scale, device=self.device)
+        noise_gen = gen if self.device.type == "cpu" else None
+        res = self.prior.sds(out.rgb, self.cond, dv, t_range=self.gcfg.t_range_at(step, total),
+                             guidance_scale=self.gcfg.guidance_scale, generator=noise_gen)
+        return self.lambda_sds * res["loss"]
