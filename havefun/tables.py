@@ -122,10 +122,14 @@ def _load(paths: list[str]) -> list[dict]:
     return rows
 
 
+# per table, run variants that stand for a paper row under another name (the paper's defaults)
+ALIASES = {"ablation_normal_depth": {"base": "normal_depth"}}
+
+
 def _row_key(table: str, r: dict):
     if table == "comparison":
         return (r["kind"], r["method"], r["shots"])
-    return r["variant"]
+    return ALIASES.get(table, {}).get(r["variant"], r["variant"])
 
 
 def _row_label(table: str, key) -> str:

@@ -85,7 +85,8 @@ TABLE_RUNS = {
     + [(k, b, s, "base") for k in ("body", "hand") for b in config.get("baselines", []) for s in config.get("baseline_shots", [4])],
     "ablation_sds": lambda: [("body", "havefun", 4, f"sds{x}") for x in ("0", "0.01", "0.05", "1")],
     "ablation_hand": lambda: [("hand", "havefun", 2, v) for v in ("sds0_lap1", "sds0.01_lap1", "sds0.05_lap1", "sds1_lap1", "sds0.05_lap0", "sds0.05_lap5")],
-    "ablation_normal_depth": lambda: [("body", "havefun", 4, v) for v in ("normal_depth", "normal", "depth", "none")],
+    # the paper's default (normal + depth on) is the comparison's 4-shot run: "base"
+    "ablation_normal_depth": lambda: [("body", "havefun", 4, v) for v in ("base", "normal", "depth", "none")],
     "sds_8shot": lambda: [("body", "havefun", 8, f"sds{x}") for x in ("0", "0.01", "1")],
 }
 

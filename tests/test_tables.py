@@ -35,7 +35,8 @@ def test_comparison_groups_and_averages(tmp_path):
 
 
 def test_ablation_rows_follow_the_paper_and_files(tmp_path):
-    ins = [_metrics(tmp_path / f"{v}.json", "body", "havefun", 4, v, 20.0 + i) for i, v in enumerate(["none", "normal_depth", "depth"])]
+    # "base" (the comparison run, normal + depth on) stands for the paper's "normal_depth" row
+    ins = [_metrics(tmp_path / f"{v}.json", "body", "havefun", 4, v, 20.0 + i) for i, v in enumerate(["none", "base", "depth"])]
     md, rows = make_table("ablation_normal_depth", ins)
     assert [r["row"] for r in rows] == ["normal_depth", "depth", "none"]
     assert rows[0]["paper_psnr"] == 25.64
