@@ -14,3 +14,5 @@ baseline_shots: [2]
 tables:
   comparison: true
   ablation_normal_depth: true
+animate_shots: [2]
+animate_overrides: ["resolution=32", "frame_step=8", "turntable_frames=4", "motions=[fist]", "texture_resolution=64"]

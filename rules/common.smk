@@ -115,4 +115,17 @@ def get_final_output():
         out += [m, os.path.join(os.path.dirname(m), "eval_grid.png"), os.path.join(run, "avatar.pt"), os.path.join(run, "renders", "train_views.png")]
     subs = sorted({m.split("/")[2] for m in runs})
     out += [f"results/benchmark/{s}.sheet.png" for s in subs]
+    out += animate_targets()
+    return out
+
+
+def animate_targets():
+    """The animation stage's outputs for the HaveFun avatars at ``animate_shots`` (default [4]; [] turns
+    the stage off) of every evaluation subject."""
+    out = []
+    for shots in config.get("animate_shots", [4]):
+        for kind in ("body", "hand"):
+            for subj in subjects(kind):
+                d = f"results/animate/{subj}/havefun/{shots}shot/base"
+                out += [f"{d}/contact_sheet.png", f"{d}/avatar.glb", f"{d}/avatar.html", f"{d}/animate.json"]
     return out

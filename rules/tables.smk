@@ -21,7 +21,7 @@ rule table:
 
 rule stage_costs:
     input:
-        [f"results/tables/{t}.md" for t in enabled_tables()],
+        [f"results/tables/{t}.md" for t in enabled_tables()] + animate_targets(),
     output:
         md=report("results/tables/stage_costs.md", caption="../workflow/report/stage_costs.rst", category="Tables"),
     log:

@@ -13,6 +13,8 @@ benchmark:
 shots: [2, 4, 8]
 baselines: [template, static]
 baseline_shots: [4]        # shots at which the baselines run (paper-style comparison: all shots)
+animate_shots: [4]         # drive and export the 4-shot HaveFun avatars
+animate_overrides: ["resolution=128", "frame_step=2", "turntable_frames=36"]
 guidance:
   backend: none            # none | own (train the project's prior on the prior split)
 tables:

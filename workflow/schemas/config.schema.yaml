@@ -46,6 +46,16 @@ properties:
       ablation_normal_depth: {type: boolean, default: false}
       sds_8shot: {type: boolean, default: false}
     default: {}
+  animate_shots:
+    description: shots of the HaveFun avatars that the animation stage drives and exports ([] = off)
+    type: array
+    items: {type: integer, minimum: 1, maximum: 8}
+    default: [4]
+  animate_overrides:
+    description: extra Hydra overrides for the animation app (e.g. ["resolution=128"])
+    type: array
+    items: {type: string}
+    default: []
   reconstruct_overrides:
     description: extra Hydra overrides for every reconstruction (e.g. ["optim.iterations=50"])
     type: array

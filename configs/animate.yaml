@@ -1,0 +1,15 @@
+# python -m havefun.animate run_dir=RUN [motions=[walk,wave]] [bvh=[clip.bvh]] [resolution=256] [orbit=0] [out_dir=RUN/animate] [export=true]
+# Schema: havefun/animate.py (AnimateConfig); a typo or a bad value fails before any work starts.
+defaults:
+  - animate_schema
+  - override hydra/job_logging: stdout
+  - _self_
+
+run_dir: ???
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,33 @@
+# Animation and export of a reconstructed avatar (havefun.animate): an MP4 per built-in motion of
+# the kind, a turntable, a contact sheet, and the rigged GLB + HTML viewer + OBJ/MTL/PNG.
+# The viewer needs three.js from npm (npm ci --prefix web); require_viewer makes its absence an error.
+
+
+rule animate_avatar:
+    input:
+        avatar="results/reconstruct/{subject}/{method}/{shots}shot/{variant}/avatar.pt",
+    output:
+        sheet=report(
+            "results/animate/{subject}/{method}/{shots}shot/{variant}/contact_sheet.png",
+            caption="../workflow/report/animation.rst",
+            category="Animation",
+            subcategory="{subject}",
+        ),
+        turntable="results/animate/{subject}/{method}/{shots}shot/{variant}/turntable.mp4",
+        glb="results/animate/{subject}/{method}/{shots}shot/{variant}/avatar.glb",
+        viewer="results/animate/{subject}/{method}/{shots}shot/{variant}/avatar.html",
+        summary="results/animate/{subject}/{method}/{shots}shot/{variant}/animate.json",
+    log:
+        "results/logs/animate/{subject}/{method}_{shots}shot_{variant}.log",
+    benchmark:
+        "results/timing/animate/{subject}/{method}_{shots}shot_{variant}.tsv"
+    params:
+        run_dir=lambda w, input: os.path.dirname(input.avatar),
+        out_dir=lambda w, output: os.path.dirname(output.summary),
+        device=config.get("device", "auto"),
+        overrides=lambda w: " ".join(f"'{o}'" for o in config.get("animate_overrides", [])),
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.animate run_dir={params.run_dir} out_dir={params.out_dir} device={params.device}"
+        " export=true require_viewer=true {params.overrides} > {log} 2>&1"
