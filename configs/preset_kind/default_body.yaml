@@ -1,3 +1,3 @@
 # @package _global_
 optim:
-  iterations: 500
+  iterations: 300

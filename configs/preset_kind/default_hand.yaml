@@ -1,3 +1,3 @@
 # @package _global_
 optim:
-  iterations: 400
+  iterations: 300
