@@ -11,12 +11,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# the animation stage writes the three.js viewer, which needs `npm ci --prefix web` (CI does it)
+HAVE_THREE = (ROOT / "web" / "node_modules" / "three").is_dir()
+NO_ANIMATE = () if HAVE_THREE else ("--config", "animate_shots=[]")
+
+
 def _snakemake(workdir, *args):
     env = dict(os.environ)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "workflow" / "Snakefile"), "-d", str(workdir),
-           "--configfile", str(ROOT / ".test" / "config.yaml"), "--cores", "2", *args]
+           "--configfile", str(ROOT / ".test" / "config.yaml"), "--cores", "2", *args, *NO_ANIMATE]
     return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=1800)
 
 
@@ -32,6 +37,11 @@ def test_workflow_runs_caches_and_reruns_only_what_changed(tmp_path):
     text = (tables / "comparison.md").read_text()
     assert "FS-Anny-Hand | havefun | 2" in text and "FS-Anny-Body | template | 2" in text
     assert "| reconstruct |" in (tables / "stage_costs.md").read_text()
+    assert (wd / "results" / "RESULTS.md").read_text().startswith("# Results")
+    if HAVE_THREE:
+        anim = wd / "results" / "animate" / "hand_eval_000" / "havefun" / "2shot" / "base"
+        for name in ("contact_sheet.png", "avatar.glb", "avatar.html", "animate.json", "turntable.mp4"):
+            assert (anim / name).is_file(), name
     # a second invocation has nothing to do
     r = _snakemake(wd, "-n")
     assert r.returncode == 0 and "Nothing to be done" in (r.stdout + r.stderr)
