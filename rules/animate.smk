@@ -26,8 +26,9 @@ rule animate_avatar:
         out_dir=lambda w, output: os.path.dirname(output.summary),
         device=config.get("device", "auto"),
         overrides=lambda w: " ".join(f"'{o}'" for o in config.get("animate_overrides", [])),
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.animate run_dir={params.run_dir} out_dir={params.out_dir} device={params.device}"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.animate run_dir={params.run_dir} out_dir={params.out_dir} device={params.device}"
         " export=true require_viewer=true {params.overrides} > {log} 2>&1"

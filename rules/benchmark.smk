@@ -13,10 +13,11 @@ rule generate_subject:
         index=lambda w: subject_index(w.subject),
         split=lambda w: w.subject.split("_")[1],
         b=config["benchmark"],
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.generate kind={params.kind} split={params.split} index={params.index}"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.generate kind={params.kind} split={params.split} index={params.index}"
         " out_dir={output.subject} resolution={params.b[resolution]} supersample={params.b[supersample]}"
         " n_eval={params.b[n_eval]} texture_resolution={params.b[texture_resolution]}"
         " noise_level={params.b[noise_level]} > {log} 2>&1"
@@ -29,7 +30,8 @@ rule contact_sheet:
         report("results/benchmark/{subject}.sheet.png", caption="../workflow/report/contact_sheet.rst", category="Benchmark"),
     log:
         "results/logs/contact_sheet/{subject}.log",
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.data.contact_sheet {input.subject} {output} > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.data.contact_sheet {input.subject} {output} > {log} 2>&1"

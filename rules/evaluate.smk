@@ -21,8 +21,9 @@ rule evaluate:
         run_dir=lambda w, input: os.path.dirname(input.avatar),
         out_dir=lambda w, output: os.path.dirname(output.metrics),
         device=config.get("device", "auto"),
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.evaluate run_dir={params.run_dir} subject_dir={input.subject}"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.evaluate run_dir={params.run_dir} subject_dir={input.subject}"
         " out_dir={params.out_dir} device={params.device} > {log} 2>&1"

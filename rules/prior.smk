@@ -12,7 +12,8 @@ rule train_prior:
         preset="gpu" if config["preset"] == "paper" else ("test" if config["preset"] == "test" else "cpu"),
     resources:
         gpu=1 if config["preset"] == "paper" else 0,
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.guidance.train_prior --kind {wildcards.kind} --out {output.ckpt} --preset {params.preset} > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.guidance.train_prior --kind {wildcards.kind} --out {output.ckpt} --preset {params.preset} > {log} 2>&1"

@@ -23,8 +23,9 @@ rule reconstruct:
         overrides=reconstruct_overrides,
     resources:
         gpu=1 if config["preset"] == "paper" else 0,
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.reconstruct data.subject_dir={input.subject} out_dir={params.out_dir}"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.reconstruct data.subject_dir={input.subject} out_dir={params.out_dir}"
         " {params.overrides} > {log} 2>&1"

@@ -13,10 +13,11 @@ rule table:
         "results/logs/table/{table}.log",
     params:
         inputs=lambda w, input: ",".join(input),
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.tables table={wildcards.table} 'inputs=[{params.inputs}]' out_dir=results/tables > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.tables table={wildcards.table} 'inputs=[{params.inputs}]' out_dir=results/tables > {log} 2>&1"
 
 
 rule stage_costs:
@@ -26,10 +27,11 @@ rule stage_costs:
         md=report("results/tables/stage_costs.md", caption="../workflow/report/stage_costs.rst", category="Tables"),
     log:
         "results/logs/stage_costs.log",
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.tables table=stage_costs 'inputs=[results/timing]' out_dir=results/tables > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.tables table=stage_costs 'inputs=[results/timing]' out_dir=results/tables > {log} 2>&1"
 
 
 rule results_page:
@@ -41,7 +43,8 @@ rule results_page:
         "results/logs/results_page.log",
     params:
         inputs=lambda w, input: ",".join(input),
+    threads: 1
     conda:
         "../environment.yml"
     shell:
-        "python -m havefun.tables table=summary 'inputs=[{params.inputs}]' out_dir=results name=RESULTS > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.tables table=summary 'inputs=[{params.inputs}]' out_dir=results name=RESULTS > {log} 2>&1"
