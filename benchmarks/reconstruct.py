@@ -110,7 +110,11 @@ def write_section(rows: list[dict]) -> None:
     for dev in sorted({r["device"].split(":")[0] for r in rows}):
         begin, end = f"<!-- reconstruct:{dev}:begin -->", f"<!-- reconstruct:{dev}:end -->"
         rs = [r for r in rows if r["device"].split(":")[0] == dev]
-        lines = [begin, f"Device **{dev}**: {rs[0]['machine']}; torch {rs[0]['torch']}, warp {warp.config.version}; commit `{commit()}`, {time.strftime('%Y-%m-%d')}.", "",
+        import os
+
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        lines = [begin, f"Device **{dev}**: {rs[0]['machine']}; torch {rs[0]['torch']} ({torch.get_num_threads()} intra-op threads), warp {warp.config.version}; "
+                        f"commit `{commit()}`, {time.strftime('%Y-%m-%d')}; host load average {load:.1f} at the end of the run.", "",
                  "| preset | kind | image | shots | ms / iteration | set-up s | iterations | total | |", "|---|---|---:|---:|---:|---:|---:|---:|---|"]
         for r in rs:
             tot = f"{r['total_s'] / 60:.1f} min" if r["total_s"] > 120 else f"{r['total_s']:.1f} s"
