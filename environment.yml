@@ -26,4 +26,6 @@ dependencies:
       - "imageio-ffmpeg>=0.5"
       - "pytest>=8.0"
       - "scikit-image>=0.22"
+      - "diffusers>=0.30"
+      - "transformers>=4.40"
       - "-e ."

@@ -145,3 +145,36 @@ def test_config_errors(hand_subject, tmp_path):
         reconstruct(_cfg(tmp_path / "missing", tmp_path / "x"))
     with pytest.raises(ReconstructionError, match="cannot read the subject"):
         reconstruct(_cfg(hand_subject, tmp_path / "x", "data.shots=3"))  # only 2 training images
+
+
+@pytest.fixture(scope="module")
+def tiny_prior(tmp_path_factory):
+    from havefun.guidance.own_prior import OwnPriorConfig, OwnPriorUNet, save_checkpoint
+
+    torch.manual_seed(0)
+    net = OwnPriorUNet(OwnPriorConfig(resolution=16, base_channels=8, channel_mults=(1, 2), attn_resolutions=(), emb_dim=16, heads=1))
+    return save_checkpoint(tmp_path_factory.mktemp("prior") / "prior.pt", net)
+
+
+def test_sds_guidance_in_the_loop_and_resume(hand_subject, tiny_prior, tmp_path):
+    """guidance=own adds λ_sds·SDS (the paper's 0.05 at 2 shots unless set); runs with SDS resume exactly."""
+    import csv
+
+    ov = ["guidance=own", f"guidance.checkpoint={tiny_prior}", "guidance.resolution=16"]
+    a = reconstruct(_cfg(hand_subject, tmp_path / "a", *ov))
+    rows = list(csv.DictReader(open(a / "losses.csv")))
+    assert all(float(r["sds"]) != 0.0 for r in rows)
+    meta = json.loads((a / "meta.json").read_text())
+    assert meta["guidance"] == "own" and meta["lambda_sds"] == pytest.approx(0.05)
+    b_dir = tmp_path / "b"
+    reconstruct(_cfg(hand_subject, b_dir, *ov, "stop_after=3"))
+    b = reconstruct(_cfg(hand_subject, b_dir, *ov))
+    sa = torch.load(a / "avatar.pt", weights_only=False)["state_dict"]
+    sb = torch.load(b / "avatar.pt", weights_only=False)["state_dict"]
+    for k in sa:
+        torch.testing.assert_close(sa[k], sb[k], rtol=1e-5, atol=1e-6, msg=k)
+    # λ_sds = 0 turns the term off; a missing checkpoint is a clear error
+    z = reconstruct(_cfg(hand_subject, tmp_path / "z", *ov, "loss.lambda_sds=0"))
+    assert all(float(r["sds"]) == 0.0 for r in csv.DictReader(open(z / "losses.csv")))
+    with pytest.raises((ValueError, FileNotFoundError)):
+        reconstruct(_cfg(hand_subject, tmp_path / "m", "guidance=own", f"guidance.checkpoint={tmp_path / 'nope.pt'}"))

@@ -50,12 +50,16 @@ class SDSDriver:
         self.lambda_sds = float(self.gcfg.lambda_sds) if self.gcfg.lambda_sds is not None else default_lambda_sds(shots)
         self.cond = self.prior.encode_reference(tgt["rgb"])
         self.resolution = int(self.gcfg.resolution or self.prior.resolution)
-        self._centres: Optional[torch.Tensor] = None  # per image: the posed avatar's box centre
+        self._centres: Optional[torch.Tensor] = None  # per image: the posed model's box centre
 
     def _centres_of(self, avatar, mesh, tgt) -> torch.Tensor:
+        """Per image, the box centre of the parametric model posed as in that image: a function of
+        the data alone (not of the evolving surface), so a resumed run draws the same views."""
         if self._centres is None:
+            model = avatar.model
             with torch.no_grad():
-                posed = avatar.pose_vertices(mesh, tgt["pose"], tgt["expression"], tgt["transl"])
+                expr = tgt["expression"] if model.num_expr > 0 else None
+                posed = model(tgt["pose"], shape=avatar.shape, expression=expr, transl=tgt["transl"]).vertices
                 lo, hi = posed.min(1).values, posed.max(1).values
                 self._centres = (lo + hi) / 2
         return self._centres
