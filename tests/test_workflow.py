@@ -42,6 +42,9 @@ def test_workflow_runs_caches_and_reruns_only_what_changed(tmp_path):
         anim = wd / "results" / "animate" / "hand_eval_000" / "havefun" / "2shot" / "base"
         for name in ("contact_sheet.png", "avatar.glb", "avatar.html", "animate.json", "turntable.mp4"):
             assert (anim / name).is_file(), name
+    # the HTML report: tables, grids, training views, stage costs
+    r = _snakemake(wd, "--report", str(wd / "report.html"))
+    assert r.returncode == 0 and (wd / "report.html").stat().st_size > 10_000, r.stderr[-2000:]
     # a second invocation has nothing to do
     r = _snakemake(wd, "-n")
     assert r.returncode == 0 and "Nothing to be done" in (r.stdout + r.stderr)
