@@ -88,6 +88,9 @@ class ReconstructConfig:
     out_dir: str = MISSING
     tag: str = ""  # a label of the run's variant (e.g. "sds=0.05,lap=1"), carried into meta.json and the tables
     device: str = "auto"  # auto | cpu | cuda | cuda:N
+    threads: Optional[int] = 1  # torch intra-op threads on the CPU (None = torch's default). The ops are
+    # small and Warp's CPU kernels are single-threaded: on the 2-core development machine 2 threads made an
+    # iteration ~10x slower than 1 (OpenMP spinning against the Warp thread and other jobs).
     resume: bool = True  # continue from out_dir/checkpoint.pt when it exists
     progress: bool = True
     stop_after: Optional[int] = None  # stop (as if killed) after this many iterations (tests)

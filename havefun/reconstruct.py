@@ -206,6 +206,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
 
     validate_reconstruct(cfg)
     device = resolve_device(cfg.device)
+    if device.type == "cpu" and cfg.threads is not None:
+        torch.set_num_threads(int(cfg.threads))
     run_dir = Path(cfg.out_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
