@@ -83,7 +83,9 @@ class OwnPriorConfig:
         patch: pixel-(un)shuffle factor: the UNet runs at ``resolution / patch`` (``patch = 4`` makes a
             64² prior cost about as much as a 16² one). With ``patch > 1`` a thin full-resolution stem
             (``stem_channels``, one 3×3 conv) feeds the pixel-unshuffle and is concatenated again before
-            the full-resolution output convs, so fine detail of ``x_t`` and the reference is not lost.
+            a full-resolution FiLM residual block and the output conv, so fine detail of ``x_t`` and the
+            reference is not lost and the full-resolution path gets the timestep-dependent gain that
+            low-noise prediction needs.
         stem_channels: width of that full-resolution stem / head.
         prediction: what the network outputs: ``"eps"`` (ε) or ``"v"`` (``v = √ᾱ ε − √(1−ᾱ) x_0``,
             Salimans & Ho 2022). Either way :meth:`OwnPrior.predict_eps` gives SDS the noise estimate
@@ -243,7 +245,8 @@ class OwnPriorUNet(nn.Module):
         self.norm_out = nn.GroupNorm(_groups(cur), cur)
         if P > 1:
             self.head_up = nn.Conv2d(cur, S * P * P, 1)
-            self.head_mid = nn.Conv2d(2 * S, S, 3, padding=1)
+            self.head_mid = _ResBlock(2 * S, S, E, 0.0)  # FiLM: the full-res path needs the t-dependent gain
+            self.head_norm = nn.GroupNorm(_groups(S), S)
             self.conv_out = _zero(nn.Conv2d(S, 3, 3, padding=1))
         else:
             self.conv_out = _zero(nn.Conv2d(cur, 3, 3, padding=1))
@@ -277,7 +280,7 @@ class OwnPriorUNet(nn.Module):
         h = F.silu(self.norm_out(h))
         if P > 1:
             u = F.pixel_shuffle(self.head_up(h), P)
-            return self.conv_out(F.silu(self.head_mid(torch.cat([u, stem], dim=1))))
+            return self.conv_out(F.silu(self.head_norm(self.head_mid(torch.cat([u, stem], dim=1), emb))))
         return self.conv_out(h)
 
 

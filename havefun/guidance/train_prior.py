@@ -128,7 +128,8 @@ class TrainPriorConfig:
         ema_decay: EMA of the weights (sampling uses the EMA).
         p_uncond: probability of dropping the reference (classifier-free guidance).
         device: ``"cpu"`` / ``"cuda"``; amp: bf16 autocast on CUDA.
-        threads: torch intra-op threads on CPU (0 = leave as is).
+        threads: torch intra-op threads on CPU (0 = leave as is; the cpu preset uses 1, which is robust
+            on a shared 2-core machine).
         seed: everything random (data renders are seeded by identity, not by this).
         cache_dir: where the render cache goes (default: ``<out dir>/prior_cache``).
         checkpoint_every, log_every: in steps. resume: continue from ``<out>.resume.pt`` if it matches.
@@ -191,6 +192,7 @@ def preset(name: str, kind: str = "hand", out: str = "results/prior/hand.pt", **
             model=OwnPriorConfig(resolution=64, base_channels=32, channel_mults=(1, 2, 2), attn_resolutions=(8, 4), patch=4, emb_dim=128,
                                  prediction="v"),
             steps=1500, batch_size=16, lr=1e-3, warmup_steps=50, ema_decay=0.995, device="cpu",
+            threads=1,  # a second intra-op thread stalls at OpenMP barriers on a busy 2-core machine (3-9x slower)
         )
     elif name == "gpu":
         cfg = TrainPriorConfig(
