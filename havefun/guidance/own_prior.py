@@ -1,7 +1,8 @@
 """The project's own view-conditioned image diffusion prior (no pretrained weights needed).
 
-A compact UNet in plain torch, ε-prediction under a DDPM cosine schedule (Nichol & Dhariwal 2021),
-conditioned like Zero123 but in image space:
+A compact UNet in plain torch under a DDPM cosine schedule (Nichol & Dhariwal 2021), predicting ε or
+``v`` (``OwnPriorConfig.prediction``; the presets train v, which keeps ``x̂_0`` well conditioned at high
+noise for a briefly trained model; SDS always gets ``ε̂``), conditioned like Zero123 but in image space:
 
 * **concat conditioning**: the input is ``cat(x_t (3), reference (3), has_ref (1))`` at the prior's
   resolution (images in ``[-1, 1]``);
@@ -9,6 +10,8 @@ conditioned like Zero123 but in image space:
   embedding, an MLP of ``ΔR = (Δpolar, sin Δaz, cos Δaz, Δradius)`` and a pooled CNN embedding of the
   reference are summed and modulate every residual block (FiLM: ``h = norm(h)(1 + γ) + β``);
 * self-attention at the coarse levels, so a view change can move content across the image;
+* optionally a pixel-(un)shuffle stem (``patch``) with a thin full-resolution stem and FiLM head, so
+  a 64² prior costs about as much as a 16² UNet;
 * classifier-free guidance: training drops the reference (image, ``has_ref`` flag, ΔR and the pooled
   embedding all zeroed) with probability ``p_uncond`` (10%); the unconditional rows of an SDS step do
   the same.
