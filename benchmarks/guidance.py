@@ -98,8 +98,9 @@ def time_prior(prior, name: str, n: int, device: torch.device, warmup: int, iter
         out = prior.sds(render, cond, dv, guidance_scale=3.0, generator=gen)
         out["loss"].backward()
 
+    denoiser = prior.unet if hasattr(prior, "unet") else prior.net
     row = {"prior": name, "res": R, "n": n, "batch": 2 * n,
-           "params": sum(p.numel() for p in prior.parameters()) / 1e6}
+           "params": sum(p.numel() for p in denoiser.parameters()) / 1e6}
     row["sds_ms"], row["sds_min_ms"] = _median_ms(sds_step, device, warmup, iters)
     # the prior's forward alone: batch 2N, no grad
     if hasattr(prior, "unet"):
@@ -157,8 +158,12 @@ def markdown(rows: list[dict], info: dict, device: torch.device, precision: str)
         f"`benchmarks/guidance.py --device {device.type}`: `prior.sds(render, cond, ΔR)` + backward into the "
         "render (Zero123: VAE encoder at 256² forward + backward, one UNet call of batch 2N with classifier-free "
         "guidance; own prior: one image-space call of batch 2N), and the prior's forward alone (batch 2N, no grad), "
-        "eager and replayed as a CUDA graph; randomly initialised networks (architecture only); median wall time, "
-        f"device synchronised. Precision: {precision}.",
+        "eager and replayed as a CUDA graph. Zero123-XL: randomly initialised (architecture only; UNet2DConditionModel "
+        "with SD 1.x's config and 8 input channels, the SD VAE, CLIP ViT-L/14); own prior: its checkpoint or random "
+        "weights of a preset's architecture. Parameters: of the denoiser called per step. Median wall time, "
+        f"device synchronised. Precision: {precision}."
+        + (" The Zero123-XL rows on the CPU are a single run without warm-up (`--xl-on-cpu`)."
+           if device.type == "cpu" and any("XL" in r["prior"] for r in rows) else ""),
         "",
         f"Machine: {machine}" + (f"; host CPU {info['cpu']}" if "gpu" in info else "")
         + f". torch {info['torch']}, diffusers {info['diffusers']}, commit {info['commit']}, {info['date']}."

@@ -28,7 +28,7 @@ Checkpoint (one ``torch.save`` file, written atomically by :func:`save_checkpoin
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional, Sequence, Union
 

@@ -28,7 +28,6 @@ import argparse
 import hashlib
 import json
 import math
-import os
 import platform
 import sys
 import time
@@ -46,7 +45,6 @@ from havefun.guidance.own_prior import (
     OwnPriorConfig,
     OwnPriorUNet,
     cosine_alphas_cumprod,
-    load_checkpoint,
     save_checkpoint,
 )
 
@@ -419,7 +417,6 @@ def train_prior(cfg: TrainPriorConfig) -> Path:
         raise RuntimeError("train_prior(): device='cuda' but CUDA is not available; use --preset cpu or device=cpu")
     if cfg.threads and device.type == "cpu":
         torch.set_num_threads(int(cfg.threads))
-    os.environ.setdefault("ANNY_CACHE_DIR", "/tmp/anny_cache")
     t_start = time.time()
     cache_dir = cfg.cache_dir or str(out.parent / "prior_cache")
     data, cache_path = load_or_render_groups(cfg.data, cache_dir, workers=cfg.workers, progress=cfg.progress)

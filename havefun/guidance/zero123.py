@@ -243,7 +243,8 @@ class Zero123Prior(nn.Module):
         self.to(device)
         dt = weights_dtype if weights_dtype is not None else (autocast_dtype(self.precision, device) or torch.float32)
         for m in (self.unet, self.vae, self.image_encoder):  # cc_projection stays fp32 (tiny)
-            m.to(dtype=dt)
+            if self._dtype(m) != dt:
+                m.to(dtype=dt)
         return self
 
     @property

@@ -207,7 +207,6 @@ def test_eval_metrics_are_the_project_metrics():
     assert ssim(a, a).min().item() == pytest.approx(1.0, abs=1e-5) and ssim(a, b).max().item() < 0.99
 
 
-@pytest.mark.anny
 def test_train_prior_end_to_end_and_resume(tmp_path, monkeypatch):
     """The ``test`` preset: render 2 prior identities (32²), train 4 steps, resume to 6, evaluate."""
     from havefun.guidance.train_prior import evaluate_prior, train_prior
