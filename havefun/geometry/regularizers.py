@@ -61,14 +61,10 @@ def _check_mesh(fn: str, verts, faces):
 def vertex_normals(verts_vx3: torch.Tensor, faces_fx3: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     """Area-weighted unit vertex normals ``[V, 3]``: the normalised sum of the (unnormalised,
     right-hand rule) normals of the faces around each vertex; 0 for isolated vertices."""
+    from havefun.render.mesh_renderer import vertex_normals as _batched_vertex_normals
+
     _check_mesh("vertex_normals()", verts_vx3, faces_fx3)
-    f = faces_fx3.long()
-    v0, v1, v2 = verts_vx3[f[:, 0]], verts_vx3[f[:, 1]], verts_vx3[f[:, 2]]
-    fn = torch.linalg.cross(v1 - v0, v2 - v0, dim=-1)  # |fn| = 2 × area
-    n = torch.zeros_like(verts_vx3)
-    for k in range(3):
-        n = n.index_add(0, f[:, k], fn)
-    return n / n.norm(dim=-1, keepdim=True).clamp(min=eps)
+    return _batched_vertex_normals(verts_vx3, faces_fx3, eps=eps)
 
 
 def uniform_laplacian_apply(x_vxc: torch.Tensor, faces_fx3: torch.Tensor) -> torch.Tensor:
