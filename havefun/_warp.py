@@ -5,7 +5,9 @@ Every Warp op in the package goes through these helpers so that
 * Warp is initialised lazily and quietly, exactly once;
 * the Warp device always follows the device of the torch tensors (``cpu`` or ``cuda:N``);
 * launches on CUDA run on torch's current stream (so they order correctly with torch ops);
-* tensors handed to Warp are contiguous and of the dtype the kernel expects.
+* tensors handed to Warp are contiguous and of the dtype the kernel expects;
+* the per-launch host cost stays small: kernel arguments are low-level array descriptors
+  (:func:`arr`) rather than ``wp.array`` objects, and torch's streams are wrapped once, not per call.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import threading
 
 import torch
 
-__all__ = ["wp", "init", "device_of", "to_wp", "launch", "stream_of"]
+__all__ = ["wp", "init", "device_of", "to_wp", "arr", "Arg", "launch", "stream_of"]
 
 import warp as wp  # noqa: E402  (re-exported)
 
@@ -75,17 +77,61 @@ def to_wp(t: torch.Tensor, dtype=None, requires_grad: bool = False):
     return wp.from_torch(t, dtype=dtype, requires_grad=requires_grad)
 
 
+# (device index, cuda stream handle) -> warp.Stream: torch's stream is wrapped once, not per call
+_STREAMS: dict = {}
+
+
 def stream_of(t: torch.Tensor):
-    """Warp stream matching torch's current stream for the tensor's device (None on CPU)."""
-    if t.device.type == "cuda":
-        return wp.stream_from_torch(torch.cuda.current_stream(t.device))
-    return None
+    """Warp stream matching torch's current stream for the tensor's device (None on CPU); cached."""
+    if t.device.type != "cuda":
+        return None
+    ts = torch.cuda.current_stream(t.device)
+    key = (ts.device_index, ts.cuda_stream)
+    s = _STREAMS.get(key)
+    if s is None:
+        init()
+        s = wp.stream_from_torch(ts)
+        with _LOCK:
+            if len(_STREAMS) > 64:
+                _STREAMS.clear()
+            _STREAMS[key] = s
+    return s
+
+
+class Arg:
+    """A kernel argument made from a torch tensor: Warp's low-level array descriptor (much cheaper
+    to build and to pack than a ``wp.array``) together with the tensor it points into, which this
+    object keeps alive until the launch that receives it has been enqueued. Made by :func:`arr`."""
+
+    __slots__ = ("tensor", "ctype")
+
+    def __init__(self, tensor: torch.Tensor, ctype):
+        self.tensor = tensor
+        self.ctype = ctype
+
+
+def arr(t: torch.Tensor, dtype=None) -> Arg:
+    """A launch argument for ``t`` (detached, made contiguous), optionally viewed as the Warp
+    vector/matrix ``dtype`` (e.g. ``wp.vec3``, consuming the trailing dimension).
+
+    Only for :func:`launch` inputs of kernels with concrete (non-generic) argument types; use
+    :func:`to_wp` where Warp needs a real array (``wp.Mesh``, generic kernels).
+    """
+    t = t.detach()
+    if not t.is_contiguous():
+        t = t.contiguous()
+    return Arg(t, wp.from_torch(t, dtype=dtype, return_ctype=True))
 
 
 def launch(kernel, dim, inputs, device: str, stream=None, **kwargs) -> None:
-    """``wp.launch`` on ``device``; on CUDA on the given (torch-derived) stream."""
+    """``wp.launch`` on ``device``; on CUDA on the given (torch-derived) stream.
+
+    ``inputs`` may hold :class:`Arg` items (from :func:`arr`): they are passed as descriptors while
+    the list keeps their tensors alive.
+    """
     init()
+    args = [a.ctype if type(a) is Arg else a for a in inputs]
     if device == "cpu" or stream is None:
-        wp.launch(kernel, dim=dim, inputs=inputs, device=device, **kwargs)
+        wp.launch(kernel, dim=dim, inputs=args, device=device, **kwargs)
     else:
-        wp.launch(kernel, dim=dim, inputs=inputs, device=device, stream=stream, **kwargs)
+        wp.launch(kernel, dim=dim, inputs=args, device=device, stream=stream, **kwargs)

@@ -19,7 +19,7 @@ from typing import Any
 
 import torch
 
-from .._warp import device_of, launch, stream_of, to_wp, wp
+from .._warp import arr, device_of, launch, stream_of, to_wp, wp
 from ._dmtet_ref import NUM_TRIANGLES, TRIANGLE_TABLE
 
 __all__ = ["extract_topology", "edge_interp"]
@@ -199,13 +199,13 @@ def extract_topology(sdf_n, tets_tx4, edges_ex2, tet_edges_tx6):
     flag = torch.empty(n_edges, dtype=torch.int32, device=device)
     case = torch.empty(n_tets, dtype=torch.int32, device=device)
     ntri = torch.empty(n_tets, dtype=torch.int32, device=device)
-    w_inside = to_wp(inside, dtype=wp.uint8)
-    w_edges = to_wp(edges_ex2)
-    w_tets = to_wp(tets_tx4)
+    w_inside = arr(inside, dtype=wp.uint8)
+    w_edges = arr(edges_ex2)
+    w_tets = arr(tets_tx4)
     if n_edges:
-        launch(_edge_flag_kernel, n_edges, [w_inside, w_edges, to_wp(flag)], wdev, stream)
+        launch(_edge_flag_kernel, n_edges, [w_inside, w_edges, arr(flag)], wdev, stream)
     if n_tets:
-        launch(_tet_case_kernel, n_tets, [w_inside, w_tets, to_wp(num_tri), to_wp(case), to_wp(ntri)], wdev, stream)
+        launch(_tet_case_kernel, n_tets, [w_inside, w_tets, arr(num_tri), arr(case), arr(ntri)], wdev, stream)
     edge_scan = torch.cumsum(flag, 0, dtype=torch.int32)
     tri_scan = torch.cumsum(ntri, 0, dtype=torch.int32)
     zero = torch.zeros(1, dtype=torch.int32, device=device)
@@ -219,7 +219,7 @@ def extract_topology(sdf_n, tets_tx4, edges_ex2, tet_edges_tx6):
         launch(
             _emit_verts_kernel,
             n_edges,
-            [to_wp(flag), to_wp(edge_scan), w_edges, to_wp(edge_idx), to_wp(edge_verts)],
+            [arr(flag), arr(edge_scan), w_edges, arr(edge_idx), arr(edge_verts)],
             wdev,
             stream,
         )
@@ -227,7 +227,7 @@ def extract_topology(sdf_n, tets_tx4, edges_ex2, tet_edges_tx6):
         launch(
             _emit_faces_kernel,
             n_tets,
-            [to_wp(case), to_wp(ntri), to_wp(tri_scan), to_wp(tet_edges_tx6), to_wp(edge_scan), to_wp(tri_table), to_wp(faces)],
+            [arr(case), arr(ntri), arr(tri_scan), arr(tet_edges_tx6), arr(edge_scan), arr(tri_table), arr(faces)],
             wdev,
             stream,
         )

@@ -12,7 +12,7 @@ import math
 
 import torch
 
-from .._warp import device_of, launch, stream_of, to_wp, wp
+from .._warp import arr, device_of, launch, stream_of, to_wp, wp
 
 __all__ = [
     "TemplateMesh",
@@ -178,7 +178,7 @@ def mesh_sdf(points_nx3: torch.Tensor, verts_vx3=None, faces_fx3=None, *, mesh: 
         launch(
             _sdf_winding_kernel if sign == "winding" else _sdf_raycast_kernel,
             pts.shape[0],
-            [wmesh.id, to_wp(pts, dtype=wp.vec3), _FAR, to_wp(out)],
+            [wmesh.id, arr(pts, dtype=wp.vec3), _FAR, arr(out)],
             device_of(pts),
             stream_of(pts),
         )

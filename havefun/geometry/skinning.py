@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import torch
 
-from .._warp import device_of, launch, stream_of, to_wp, wp
+from .._warp import arr, device_of, launch, stream_of, to_wp, wp
 from ._skinning_wp import _bary_interp_kernel, _closest_face_kernel
 from .sdf import TemplateMesh, closest_point_on_triangles_ref
 
@@ -70,7 +70,7 @@ def closest_faces(points_nx3: torch.Tensor, template) -> tuple[torch.Tensor, tor
         launch(
             _closest_face_kernel,
             n,
-            [mesh.id, to_wp(pts, dtype=wp.vec3), _FAR, to_wp(face_idx), to_wp(bary)],
+            [mesh.id, arr(pts, dtype=wp.vec3), _FAR, arr(face_idx), arr(bary)],
             device_of(pts),
             stream_of(pts),
         )
@@ -95,11 +95,11 @@ def barycentric_interpolate(attr_vxc: torch.Tensor, faces_fx3: torch.Tensor, fac
             _bary_interp_kernel,
             (n, c),
             [
-                to_wp(faces_fx3.to(torch.int32)),
-                to_wp(face_idx_n.to(torch.int32)),
-                to_wp(bary_nx3.to(torch.float32)),
-                to_wp(attr),
-                to_wp(out),
+                arr(faces_fx3.to(torch.int32)),
+                arr(face_idx_n.to(torch.int32)),
+                arr(bary_nx3.to(torch.float32)),
+                arr(attr),
+                arr(out),
             ],
             device_of(attr),
             stream_of(attr),

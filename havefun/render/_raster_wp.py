@@ -92,7 +92,7 @@ from __future__ import annotations
 
 import torch
 
-from havefun._warp import device_of, launch, stream_of, to_wp, wp
+from havefun._warp import arr, device_of, launch, stream_of, wp
 
 __all__ = [
     "any_nonfinite",
@@ -831,7 +831,7 @@ def _filled(shape, dtype: torch.dtype, value, device: torch.device) -> torch.Ten
     dev = device_of(t)
     threads = 1 if dev == "cpu" else min(n, 1 << 20)
     kernel = _fill_i64_kernel if dtype == torch.int64 else _fill_f32_kernel
-    launch(kernel, threads, [to_wp(t.view(-1)), value, threads], dev, stream_of(t))
+    launch(kernel, threads, [arr(t.view(-1)), value, threads], dev, stream_of(t))
     return t
 
 
@@ -847,7 +847,7 @@ def any_nonfinite(t: torch.Tensor) -> bool:
     dev = device_of(t)
     flag = torch.zeros(1, dtype=torch.int32, device=t.device)
     threads = 1 if dev == "cpu" else min(n, 1 << 18)
-    launch(_nonfinite_kernel, threads, [to_wp(t.reshape(-1)), threads, to_wp(flag)], dev, stream_of(t))
+    launch(_nonfinite_kernel, threads, [arr(t.reshape(-1)), threads, arr(flag)], dev, stream_of(t))
     return bool(flag.item())
 
 
@@ -857,19 +857,19 @@ def rasterize_fwd(pos: torch.Tensor, tri: torch.Tensor, height: int, width: int)
     F = tri.shape[0]
     dev = device_of(pos)
     stream = stream_of(pos)
-    pos_wp = to_wp(pos, dtype=wp.vec4)
-    tri_wp = to_wp(tri, dtype=wp.vec3i)
+    pos_wp = arr(pos, dtype=wp.vec4)
+    tri_wp = arr(tri, dtype=wp.vec3i)
     counts = torch.empty(B * F, dtype=torch.int32, device=pos.device)
-    launch(_count_kernel, (B, F), [pos_wp, tri_wp, height, width, to_wp(counts)], dev, stream)
+    launch(_count_kernel, (B, F), [pos_wp, tri_wp, height, width, arr(counts)], dev, stream)
     scan = torch.cumsum(counts, 0)  # int64, inclusive
     keys = _filled((B, height, width), torch.int64, _KEY_EMPTY, pos.device)
-    keys_wp = to_wp(keys)
+    keys_wp = arr(keys)
     n_threads = _raster_threads(dev, B * F)
     launch(
-        _raster_kernel, n_threads, [pos_wp, tri_wp, to_wp(scan), n_threads, height, width, keys_wp], dev, stream
+        _raster_kernel, n_threads, [pos_wp, tri_wp, arr(scan), n_threads, height, width, keys_wp], dev, stream
     )
     rast = torch.empty((B, height, width, 4), dtype=torch.float32, device=pos.device)
-    rast_wp = to_wp(rast, dtype=wp.vec4)
+    rast_wp = arr(rast, dtype=wp.vec4)
     launch(_resolve_kernel, (B, height, width), [pos_wp, tri_wp, keys_wp, _KEY_EMPTY, rast_wp], dev, stream)
     return rast
 
@@ -883,11 +883,11 @@ def rasterize_bwd(pos: torch.Tensor, tri: torch.Tensor, rast: torch.Tensor, grad
         _rasterize_bwd_kernel,
         (B, H, W),
         [
-            to_wp(pos, dtype=wp.vec4),
-            to_wp(tri, dtype=wp.vec3i),
-            to_wp(rast, dtype=wp.vec4),
-            to_wp(grad_rast.float(), dtype=wp.vec4),
-            to_wp(grad_pos, dtype=wp.vec4),
+            arr(pos, dtype=wp.vec4),
+            arr(tri, dtype=wp.vec3i),
+            arr(rast, dtype=wp.vec4),
+            arr(grad_rast.float(), dtype=wp.vec4),
+            arr(grad_pos, dtype=wp.vec4),
         ],
         dev,
         stream_of(pos),
@@ -907,7 +907,7 @@ def interpolate_fwd(attr: torch.Tensor, rast: torch.Tensor, tri: torch.Tensor) -
     launch(
         _interpolate_fwd_kernel,
         (B, H, W),
-        [to_wp(attr3), batched, to_wp(rast, dtype=wp.vec4), to_wp(tri, dtype=wp.vec3i), to_wp(out)],
+        [arr(attr3), batched, arr(rast, dtype=wp.vec4), arr(tri, dtype=wp.vec3i), arr(out)],
         device_of(rast),
         stream_of(rast),
     )
@@ -926,15 +926,15 @@ def interpolate_bwd(
         _interpolate_bwd_kernel,
         (B, H, W),
         [
-            to_wp(attr3),
+            arr(attr3),
             batched,
-            to_wp(rast, dtype=wp.vec4),
-            to_wp(tri, dtype=wp.vec3i),
-            to_wp(grad_out.float()),
+            arr(rast, dtype=wp.vec4),
+            arr(tri, dtype=wp.vec3i),
+            arr(grad_out.float()),
             int(want_attr),
             int(want_rast),
-            to_wp(grad_attr),
-            to_wp(grad_rast, dtype=wp.vec4),
+            arr(grad_attr),
+            arr(grad_rast, dtype=wp.vec4),
         ],
         device_of(rast),
         stream_of(rast),
@@ -952,19 +952,19 @@ def antialias_fwd(
     stream = stream_of(color)
     aa_alpha = torch.empty((B, H, W, 2), dtype=torch.float32, device=color.device)
     aa_info = torch.empty((B, H, W, 2), dtype=torch.int32, device=color.device)
-    pos_wp = to_wp(pos, dtype=wp.vec4)
-    tri_wp = to_wp(tri, dtype=wp.vec3i)
-    alpha_wp = to_wp(aa_alpha)
-    info_wp = to_wp(aa_info)
+    pos_wp = arr(pos, dtype=wp.vec4)
+    tri_wp = arr(tri, dtype=wp.vec3i)
+    alpha_wp = arr(aa_alpha)
+    info_wp = arr(aa_info)
     launch(
         _aa_analyse_kernel,
         (B, H, W),
-        [pos_wp, tri_wp, to_wp(opp, dtype=wp.vec3i), to_wp(rast, dtype=wp.vec4), alpha_wp, info_wp],
+        [pos_wp, tri_wp, arr(opp, dtype=wp.vec3i), arr(rast, dtype=wp.vec4), alpha_wp, info_wp],
         dev,
         stream,
     )
     out = torch.empty_like(color)
-    launch(_aa_apply_kernel, (B, H, W), [to_wp(color), alpha_wp, info_wp, to_wp(out)], dev, stream)
+    launch(_aa_apply_kernel, (B, H, W), [arr(color), alpha_wp, info_wp, arr(out)], dev, stream)
     return out, aa_alpha, aa_info
 
 
@@ -986,16 +986,16 @@ def antialias_bwd(
         _aa_bwd_kernel,
         (B, H, W),
         [
-            to_wp(pos, dtype=wp.vec4),
-            to_wp(tri, dtype=wp.vec3i),
-            to_wp(color),
-            to_wp(grad_out.float()),
-            to_wp(aa_alpha),
-            to_wp(aa_info),
+            arr(pos, dtype=wp.vec4),
+            arr(tri, dtype=wp.vec3i),
+            arr(color),
+            arr(grad_out.float()),
+            arr(aa_alpha),
+            arr(aa_info),
             int(want_color),
             int(want_pos),
-            to_wp(grad_color),
-            to_wp(grad_pos, dtype=wp.vec4),
+            arr(grad_color),
+            arr(grad_pos, dtype=wp.vec4),
         ],
         device_of(color),
         stream_of(color),

@@ -179,25 +179,6 @@ def _levels_per_thread(device: torch.device, n_levels: int) -> int:
     return n_levels if lpt is None else max(1, min(int(lpt), n_levels))
 
 
-# (device index, cuda stream handle) -> warp.Stream: wrapping torch's stream once, not per call
-_STREAMS: dict = {}
-
-
-def _stream(t: torch.Tensor):
-    if t.device.type != "cuda":
-        return None
-    ts = torch.cuda.current_stream(t.device)
-    key = (ts.device_index, ts.cuda_stream)
-    s = _STREAMS.get(key)
-    if s is None:
-        s = _warp.stream_of(t)
-        with _LEVEL_LOCK:
-            if len(_STREAMS) > 32:
-                _STREAMS.clear()
-            _STREAMS[key] = s
-    return s
-
-
 def _desc(t: torch.Tensor):
     # a low-level Warp array descriptor of a contiguous tensor (cheaper than a wp.array per call);
     # the caller keeps ``t`` alive over the launch (on CUDA torch's allocator orders reuse by stream)
@@ -211,7 +192,7 @@ def _launch(kernel, x, n_levels, inputs) -> None:
         dim=((n_levels + lpt - 1) // lpt, x.shape[0]),
         inputs=[inputs[0], inputs[1], inputs[2], inputs[3], lpt, *inputs[4:]],
         device=_warp.device_of(x),
-        stream=_stream(x),
+        stream=_warp.stream_of(x),
     )
 
 
