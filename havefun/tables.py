@@ -123,7 +123,12 @@ def _load(paths: list[str]) -> list[dict]:
 
 
 # per table, run variants that stand for a paper row under another name (the paper's defaults)
-ALIASES = {"ablation_normal_depth": {"base": "normal_depth"}}
+ALIASES = {
+    "ablation_normal_depth": {"base": "normal_depth"},
+    "ablation_sds": {"base": "sds0"},
+    "ablation_hand": {"base": "sds0_lap1", "sds0.01": "sds0.01_lap1", "sds0.05": "sds0.05_lap1", "sds1": "sds1_lap1"},
+    "sds_8shot": {"base": "sds0"},
+}
 
 
 def _row_key(table: str, r: dict):

@@ -51,6 +51,26 @@ def guidance_on():
     return config.get("guidance", {}).get("backend", "none") != "none"
 
 
+def variant_sds(variant):
+    """λ_sds of a variant name (0 when it has no sds token)."""
+    for tok in variant.split("_"):
+        if tok.startswith("sds"):
+            return float(tok[3:])
+    return 0.0
+
+
+def uses_prior(wildcards):
+    """Whether a run distils the view-conditioned prior: HaveFun with a variant of λ_sds > 0. Every
+    other run is the same whatever the guidance config says, so its artifact is shared."""
+    if wildcards.method != "havefun" or variant_sds(wildcards.variant) <= 0:
+        return False
+    if not guidance_on():
+        raise ValueError(
+            f"variant {wildcards.variant!r} of {wildcards.subject} needs the prior: set guidance: {{backend: own}} in the config"
+        )
+    return True
+
+
 def reconstruct_overrides(wildcards):
     kind = subject_kind(wildcards.subject)
     ov = [
@@ -62,7 +82,7 @@ def reconstruct_overrides(wildcards):
         "progress=false",
         f"tag={wildcards.variant}",
     ]
-    if guidance_on() and wildcards.method == "havefun":
+    if uses_prior(wildcards):
         ov += ["guidance=own", f"guidance.checkpoint=results/prior/{kind}/prior.pt"]
     ov += variant_overrides(wildcards.variant)
     ov += list(config.get("reconstruct_overrides", []))
@@ -70,24 +90,32 @@ def reconstruct_overrides(wildcards):
 
 
 def prior_input(wildcards):
-    if guidance_on() and wildcards.method == "havefun":
+    if uses_prior(wildcards):
         return f"results/prior/{subject_kind(wildcards.subject)}/prior.pt"
     return []
+
+
+def sds_variant(lam):
+    """The variant name of a λ_sds value: 'base' (no guidance) for 0, else 'sds<λ>'."""
+    return "base" if float(lam) == 0 else f"sds{lam}"
 
 
 def metrics(subject, method, shots, variant="base"):
     return f"results/evaluate/{subject}/{method}/{shots}shot/{variant}/metrics.json"
 
 
+# Variant names are canonical, so that one run serves every table that needs it: "base" is the
+# subject kind's defaults without guidance (hand: λ_lap = 1), "sds<λ>" adds the prior at λ_sds, and
+# tokens equal to a default are left out. havefun/tables.py ALIASES map them back to the paper's rows.
 TABLE_RUNS = {
     # table -> list of (kind, method, shots, variant)
-    "comparison": lambda: [(k, "havefun", s, "base") for k in ("body", "hand") for s in config["shots"]]
+    "comparison": lambda: [(k, "havefun", s, sds_variant(PAPER_SDS[s]) if guidance_on() else "base") for k in ("body", "hand") for s in config["shots"]]
     + [(k, b, s, "base") for k in ("body", "hand") for b in config.get("baselines", []) for s in config.get("baseline_shots", [4])],
-    "ablation_sds": lambda: [("body", "havefun", 4, f"sds{x}") for x in ("0", "0.01", "0.05", "1")],
-    "ablation_hand": lambda: [("hand", "havefun", 2, v) for v in ("sds0_lap1", "sds0.01_lap1", "sds0.05_lap1", "sds1_lap1", "sds0.05_lap0", "sds0.05_lap5")],
+    "ablation_sds": lambda: [("body", "havefun", 4, sds_variant(x)) for x in ("0", "0.01", "0.05", "1")],
+    "ablation_hand": lambda: [("hand", "havefun", 2, v) for v in ("base", "sds0.01", "sds0.05", "sds1", "sds0.05_lap0", "sds0.05_lap5")],
     # the paper's default (normal + depth on) is the comparison's 4-shot run: "base"
     "ablation_normal_depth": lambda: [("body", "havefun", 4, v) for v in ("base", "normal", "depth", "none")],
-    "sds_8shot": lambda: [("body", "havefun", 8, f"sds{x}") for x in ("0", "0.01", "1")],
+    "sds_8shot": lambda: [("body", "havefun", 8, sds_variant(x)) for x in ("0", "0.01", "1")],
 }
 
 

@@ -1,0 +1,26 @@
+# The λ_sds ablations on the embedded default (CPU): the project's own view-conditioned prior, trained
+# on the benchmark's prior split, distilled into the few-shot reconstructions (paper Table 1 and
+# supplement Table 6). Reuses every run of the default pipeline that has λ_sds = 0.
+#   snakemake --cores 2 --configfile workflow/config.sds.yaml
+preset: default
+device: auto
+benchmark:
+  body_subjects: 1
+  hand_subjects: 1
+  resolution: 128
+  supersample: 2
+  n_eval: 24
+  texture_resolution: 512
+  noise_level: 0.0
+shots: [2, 4, 8]
+baselines: [template, static]
+baseline_shots: [4]
+animate_shots: []
+guidance:
+  backend: own
+tables:
+  comparison: false
+  ablation_sds: true
+  ablation_hand: true
+  ablation_normal_depth: false
+  sds_8shot: true
