@@ -425,6 +425,9 @@ class AnnyModel(ParametricModel):
             shape_range=tuple(asset["shape_range"]),
             expression_names=asset["expression_names"],
             canonical_pose=asset["canonical_pose"],
+            model_id=f"anny-{kind}",
+            shape_description=f"Anny phenotypes {list(asset['shape_names'])}",
+            spec={"backend": "anny", "kind": kind},
         )
         self.anny_version = asset.get("anny_version")
         self.part_names = list(asset["part_names"])

@@ -53,7 +53,8 @@ class ModelOutput(NamedTuple):
     """Output of :meth:`ParametricModel.forward` (all in metres, world frame of docs/conventions.md).
 
     Attributes:
-        vertices: float [B, V, 3] posed vertices (``transl`` included).
+        vertices: float [B, V, 3] posed vertices (``transl`` included; for the SMPL-X / MANO
+            backends with ``pose_correctives`` on, LBS of ``rest_vertices`` + the pose correctives).
         bone_transforms: float [B, J, 4, 4] rest-relative bone transforms ``G_b(θ)·G_b(0)^-1``
             (``transl`` included), so that ``vertices = Σ_b W_vb · bone_transforms_b · rest_v``.
         joints: float [B, J, 3] posed bone head positions (``transl`` included).
@@ -174,10 +175,26 @@ class ParametricModel(torch.nn.Module):
         shape_names: the S shape parameter names; shape_default: float32 [S] their defaults.
         expression_names: the K expression names.
 
-    Subclasses must call ``super().__init__(...)`` and implement :meth:`_rest_geometry`.
+    Backend identity and bone naming (for code written against reference bone names):
+
+        backend: ``"anny"``, ``"smplx"`` or ``"mano"`` (class attribute); model_id: e.g.
+            ``"anny-body"``, ``"smplx-neutral"``, ``"mano-right"`` (the dataset format's ``model``).
+        bone_aliases: ``{reference name: own bone name}``. Reference names are the Anny bone names
+            (``upperarm01.L``, ``finger2-1.R``, ``root`` ...); code that poses or segments the body by
+            anatomy uses them through :meth:`find_bone` / :meth:`reference_names`, so it runs on every
+            backend. Empty for Anny (its own names are the reference).
+        shape_scale: how samplers spread shapes around ``shape_default``: the benchmark draws
+            ``shape = shape_default + (u - 0.5) · shape_scale`` with ``u ~ N(0.5, 0.18)`` clipped to
+            [0.05, 0.95]; 1 for Anny's [0, 1] phenotypes, 1 / 0.18 for SMPL betas (``β ~ N(0, 1)``).
+        spec: the keyword arguments of :func:`havefun.body.load_model` that rebuild this model.
+
+    Subclasses must call ``super().__init__(...)`` and implement :meth:`_rest_geometry`; those with
+    pose-dependent blendshapes also implement :meth:`_pose_offsets`.
     Input checks (finite values, shape range) need one host sync per call; set
     ``model.check_inputs = False`` to skip the value checks in hot loops (shapes are always checked).
     """
+
+    backend = "anny"
 
     def __init__(
         self,
@@ -195,6 +212,11 @@ class ParametricModel(torch.nn.Module):
         shape_range: tuple[float, float],
         expression_names: Sequence[str],
         canonical_pose: torch.Tensor,
+        model_id: Optional[str] = None,
+        bone_aliases: Optional[dict] = None,
+        shape_scale: float = 1.0,
+        shape_description: Optional[str] = None,
+        spec: Optional[dict] = None,
     ) -> None:
         super().__init__()
         parents = [int(p) for p in parents]
@@ -216,6 +238,17 @@ class ParametricModel(torch.nn.Module):
         self.shape_names = list(shape_names)
         self.expression_names = list(expression_names)
         self.shape_range = (float(shape_range[0]), float(shape_range[1]))
+        self.model_id = str(model_id) if model_id is not None else f"{self.backend}-{self.kind}"
+        self.shape_scale = float(shape_scale)
+        self.shape_description = shape_description or f"shape parameters {self.shape_names}"
+        self.spec = dict(spec) if spec is not None else {"backend": self.backend, "kind": self.kind}
+        index = {n: b for b, n in enumerate(self.joint_names)}
+        aliases = {}
+        for ref, own in (bone_aliases or {}).items():
+            if own not in index:
+                raise ValueError(f"ParametricModel(): bone alias {ref!r} -> {own!r} names no bone of the model")
+            aliases[str(ref)] = own
+        self.bone_aliases = aliases
         self.check_inputs = True
         self.register_buffer("parents", torch.as_tensor(parents, dtype=torch.int64))
         self.register_buffer("faces", faces.to(torch.int64).contiguous())
@@ -239,6 +272,28 @@ class ParametricModel(torch.nn.Module):
             order += bones
             prev = bones
         self.register_buffer("_inverse_order", torch.argsort(torch.as_tensor(order, dtype=torch.int64)), persistent=False)
+
+    # ------------------------------------------------------------------ bone names
+    def find_bone(self, name: str) -> Optional[int]:
+        """Index of bone ``name`` (an own bone name or a reference alias), or None if there is none."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            own = self.bone_aliases.get(name)
+            return None if own is None else self.joint_names.index(own)
+
+    def bone_lookup(self) -> dict[str, int]:
+        """``{name: index}`` for every own bone name and every reference alias."""
+        out = {ref: self.joint_names.index(own) for ref, own in self.bone_aliases.items()}
+        out.update({n: b for b, n in enumerate(self.joint_names)})
+        return out
+
+    def reference_names(self) -> list[str]:
+        """Per bone, its reference (Anny) name: the first alias that names it, else its own name."""
+        first: dict[str, str] = {}
+        for ref, own in self.bone_aliases.items():
+            first.setdefault(own, ref)
+        return [first.get(n, n) for n in self.joint_names]
 
     # ------------------------------------------------------------------ sizes and dtype
     @property
@@ -278,6 +333,10 @@ class ParametricModel(torch.nn.Module):
         """Rest vertices [B, V, 3] and rest joints [B, J, 3] from validated ``shape`` [B, S] and
         ``expression`` [B, K] (or None = zeros), in the model's dtype and device."""
         raise NotImplementedError
+
+    def _pose_offsets(self, pose_bj3: torch.Tensor) -> Optional[torch.Tensor]:
+        """Pose-dependent rest-space offsets [B, V, 3] (SMPL pose correctives), or None (Anny)."""
+        return None
 
     def _apply_expression(self, rest_bv3: torch.Tensor, expression: Optional[torch.Tensor]) -> torch.Tensor:
         if expression is None or self.num_expr == 0:
@@ -349,9 +408,9 @@ class ParametricModel(torch.nn.Module):
                 bad = (shape < lo) | (shape > hi)
                 idx = bad.nonzero()[0].tolist()
                 raise ValueError(
-                    f"{fn}: shape values must lie in [{lo}, {hi}] (Anny phenotypes {self.shape_names}), "
+                    f"{fn}: shape values must lie in [{lo}, {hi}] ({self.shape_description}), "
                     f"got {float(shape[idx[0], idx[1]])} for {self.shape_names[idx[1]]!r} at batch {idx[0]}; "
-                    "clamp it, e.g. shape.clamp(0, 1)"
+                    f"clamp it, e.g. shape.clamp({lo:g}, {hi:g})"
                 )
         return pose, shape, expression, transl
 
@@ -364,7 +423,9 @@ class ParametricModel(torch.nn.Module):
 
         For the Anny models it is the zero pose, so the canonical mesh is exactly the rest mesh:
         body, Anny's rest A-pose (arms ≈ 47° below horizontal, legs ≈ 5° apart); hand, Anny's rest
-        hand (open, fingers slightly relaxed), in the wrist frame. See docs/BODY_MODELS.md.
+        hand (open, fingers slightly relaxed), in the wrist frame. SMPL-X: an A-pose (shoulders
+        turned 45° down, hips 2.9° apart each) from its T-pose rest; MANO: the zero pose (the flat
+        template hand, without ``hands_mean``). See docs/BODY_MODELS.md.
         """
         return self._canonical_pose.to(self.dtype).clone()
 
@@ -451,7 +512,8 @@ class ParametricModel(torch.nn.Module):
         bsz = _batch(pose, rest_v, rest_j, transl)
         transforms, joints = self._kinematics(pose.expand(bsz, -1, -1), rest_j, transl)
         rest_v = rest_v.expand(bsz, -1, -1)
-        verts = linear_blend_skinning(rest_v, self.skin_weights, transforms)
+        offsets = self._pose_offsets(pose.expand(bsz, -1, -1))
+        verts = linear_blend_skinning(rest_v if offsets is None else rest_v + offsets, self.skin_weights, transforms)
         return ModelOutput(vertices=verts, bone_transforms=transforms, joints=joints, rest_vertices=rest_v)
 
     def template(self, shape=None) -> tuple["Float[torch.Tensor, 'V 3']", "Int[torch.Tensor, 'F 3']"]:

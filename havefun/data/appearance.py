@@ -54,10 +54,11 @@ HAIR_COLORS = np.array(
 )
 PATTERNS = ("solid", "stripes", "checks", "dots")
 
-# Bone groups of the Anny body rig (names from havefun.body); a bone belongs to the first group
-# whose prefix list matches it.
+# Bone groups by reference (Anny) bone names (``model.reference_names()``; names from
+# havefun.body); a bone belongs to the first group whose prefix list matches it. SMPL-X's jaw has no
+# Anny counterpart and keeps its own name.
 BODY_GROUPS: dict[str, tuple[str, ...]] = {
-    "head": ("head", "eye."),
+    "head": ("head", "eye.", "jaw"),
     "neck": ("neck",),
     "hand": ("wrist", "finger", "metacarpal"),
     "lowerarm": ("lowerarm",),
@@ -359,7 +360,7 @@ def paint_body_texture(ident: BodyIdentity, model, canonical_verts: torch.Tensor
     from havefun.render.mesh_renderer import vertex_normals
 
     faces = model.faces
-    reg = region_weights(model.joint_names, model.skin_weights)
+    reg = region_weights(_reference_names(model), model.skin_weights)
     names = list(reg)
     normals = vertex_normals(canonical_verts, faces)
     attrs = torch.cat([canonical_verts, normals, torch.stack([reg[n] for n in names], -1)], -1)
@@ -399,10 +400,16 @@ def paint_body_texture(ident: BodyIdentity, model, canonical_verts: torch.Tensor
     return tex, vmask
 
 
+def _reference_names(model) -> list[str]:
+    return model.reference_names() if hasattr(model, "reference_names") else list(model.joint_names)
+
+
 def _canonical_joints(model, ident) -> dict[str, torch.Tensor]:
+    """Canonical-pose bone heads by own name and by reference (Anny) name."""
     shape = torch.tensor(ident.shape, dtype=torch.float32)[None]
     out = model(model.canonical_pose()[None], shape=shape)
-    return {n: out.joints[0, i].detach() for i, n in enumerate(model.joint_names)}
+    lookup = model.bone_lookup() if hasattr(model, "bone_lookup") else {n: i for i, n in enumerate(model.joint_names)}
+    return {n: out.joints[0, i].detach() for n, i in lookup.items()}
 
 
 def _vertex_masks(ident, reg, verts, normals, joints) -> dict[str, torch.Tensor]:
@@ -456,7 +463,7 @@ def paint_hand_texture(ident: HandIdentity, model, canonical_verts: torch.Tensor
     faces = model.faces
     normals = vertex_normals(canonical_verts, faces)
     tips = torch.zeros(canonical_verts.shape[0])
-    for b, name in enumerate(model.joint_names):
+    for b, name in enumerate(_reference_names(model)):
         if name.startswith("finger") and name.split(".")[0].endswith("-3"):
             tips = tips + model.skin_weights[:, b]
     attrs = torch.cat([canonical_verts, normals, tips[:, None]], -1)

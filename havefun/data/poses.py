@@ -6,6 +6,11 @@ skeleton itself (the direction of the bone and a bending direction), so the samp
 hand-tuned per-rig axes: e.g. an elbow flexes about ``d × t`` where ``d`` is the forearm's rest
 direction and ``t`` the direction the hand should travel (forwards).
 
+The rotations are composed on the model's canonical pose and its skeleton (the rest pose for Anny,
+the A-pose for SMPL-X; :func:`compose_on_canonical`), and bones are named by their reference
+(Anny) names, which every backend resolves through ``model.find_bone`` (e.g. ``upperarm01.L`` is
+SMPL-X's ``left_shoulder``), so the same samplers pose Anny, SMPL-X and MANO alike.
+
 Ranges are conservative joint limits, and the body samples start from a few archetypes (standing,
 walking, reaching, waving, squatting, leaning, arms out, stepping) with jitter, so poses are varied yet plausible and
 free of strong self-occlusion, as the paper's benchmark requires.
@@ -18,7 +23,7 @@ import math
 import numpy as np
 import torch
 
-__all__ = ["bone_direction", "bend_axis", "sample_body_pose", "sample_hand_pose", "sample_expression"]
+__all__ = ["bone_direction", "bend_axis", "canonical_frames", "compose_on_canonical", "sample_body_pose", "sample_hand_pose", "sample_expression"]
 
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
@@ -59,23 +64,70 @@ def bend_axis(d: np.ndarray, toward: np.ndarray) -> np.ndarray:
     return a / n
 
 
+def canonical_frames(model, shape=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The skeleton anatomical poses are built on: the model's canonical pose.
+
+    Returns ``(joints [J, 3], A [J, 3, 3] | None, Dc [J, 3, 3] | None)`` (float64): the bone heads in the
+    canonical pose, and for a non-zero canonical pose (SMPL-X's A-pose) each bone's accumulated
+    canonical rotation ``A_b`` and its canonical pose rotation ``Dc_b`` (None for a zero canonical pose,
+    Anny's: the canonical skeleton is the rest skeleton).
+    """
+    canon = model.canonical_pose().detach().cpu().double().numpy()
+    if not np.any(canon):
+        return model.rest_joints(shape)[0].detach().cpu().double().numpy(), None, None
+    with torch.no_grad():
+        _, joints = model.bone_transforms(model.canonical_pose()[None], shape=shape)
+    parents = [int(p) for p in model.parents.tolist()]
+    dc = np.stack([_rotvec_to_matrix(v) for v in canon])
+    acc = np.empty_like(dc)
+    for b, p in enumerate(parents):
+        acc[b] = dc[b] if p < 0 else acc[p] @ dc[b]
+    return joints[0].detach().cpu().double().numpy(), acc, dc
+
+
+def compose_on_canonical(motion_rot: np.ndarray, parents: list[int], acc: np.ndarray | None, dc: np.ndarray | None) -> np.ndarray:
+    """Pose rotations ``D [J, 3, 3]`` that apply ``motion_rot`` (rotations in the canonical pose's world
+    axes, carried by the posed parent) on top of the canonical pose: ``D_b = A_pᵀ M_b A_p Dc_b``, so
+    the posed world rotation of bone ``b`` is ``Gm_b · A_b`` (``Gm`` the motion's own chain). The
+    identity for a zero canonical pose (``acc`` None)."""
+    if acc is None:
+        return motion_rot
+    out = np.empty_like(motion_rot)
+    for b, p in enumerate(parents):
+        a_p = acc[p] if p >= 0 else np.eye(3)
+        out[b] = a_p.T @ motion_rot[b] @ a_p @ dc[b]
+    return out
+
+
 class _PoseBuilder:
+    """Anatomical rotations composed onto the canonical pose (see :func:`compose_on_canonical`).
+
+    Bones are named by the model's own names or by their reference (Anny) names
+    (``model.find_bone``), so the samplers run on every backend.
+    """
+
     def __init__(self, model, shape=None):
         self.names = list(model.joint_names)
         self.parents = [int(p) for p in model.parents.tolist()]
-        j = model.rest_joints(shape)[0].detach().cpu().double().numpy()
-        self.joints = j
-        self.pose = model.canonical_pose().detach().cpu().double().numpy().copy()
+        self.lookup = model.bone_lookup() if hasattr(model, "bone_lookup") else {n: i for i, n in enumerate(self.names)}
+        self.joints, self._acc, self._dc = canonical_frames(model, shape)
+        self.pose = np.zeros((len(self.names), 3))  # the motion rotations M_b (axis-angle)
 
     def has(self, bone: str) -> bool:
-        return bone in self.names
+        return bone in self.lookup
+
+    def index(self, bone: str) -> int:
+        try:
+            return self.lookup[bone]
+        except KeyError:
+            raise ValueError(f"pose sampler: the model has no bone {bone!r} (nor an alias of it)") from None
 
     def dir(self, bone: str) -> np.ndarray:
-        return bone_direction(self.joints, self.names, self.parents, bone)
+        return bone_direction(self.joints, self.names, self.parents, self.names[self.index(bone)])
 
     def rotate(self, bone: str, axis: np.ndarray, angle: float) -> None:
-        """Compose a rotation (world axes of the rest pose) onto ``bone``'s pose."""
-        b = self.names.index(bone)
+        """Compose a rotation (world axes of the canonical pose) onto ``bone``'s pose."""
+        b = self.index(bone)
         r_old = _rotvec_to_matrix(self.pose[b])
         r_new = _rotvec_to_matrix(axis * angle) @ r_old
         self.pose[b] = _matrix_to_rotvec(r_new)
@@ -84,10 +136,18 @@ class _PoseBuilder:
         self.rotate(bone, bend_axis(self.dir(bone), toward), angle)
 
     def twist(self, bone: str, angle: float) -> None:
-        self.rotate(bone, self.dir(bone), angle)
+        """Turn ``bone`` about its own (canonical) direction, applied before its other rotations, so
+        a twist bone folded into its parent by an alias (SMPL-X has no upper-arm twist bone) still
+        twists the limb about itself."""
+        b = self.index(bone)
+        self.pose[b] = _matrix_to_rotvec(_rotvec_to_matrix(self.pose[b]) @ _rotvec_to_matrix(self.dir(bone) * angle))
 
     def tensor(self) -> torch.Tensor:
-        return torch.from_numpy(self.pose).float()
+        if self._acc is None:
+            return torch.from_numpy(self.pose).float()
+        m = np.stack([_rotvec_to_matrix(v) for v in self.pose])
+        d = compose_on_canonical(m, self.parents, self._acc, self._dc)
+        return torch.from_numpy(np.stack([_matrix_to_rotvec(r) for r in d])).float()
 
 
 def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:

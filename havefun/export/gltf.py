@@ -8,8 +8,11 @@ What the file holds (one mesh node and one skin at the scene root, the skeleton 
 * the skeleton: one node per bone, named as the model's bones, in the model's kinematic tree.
   Every bone's rest frame has the world axes (our pose convention: rotations are in the rest
   pose's world axes, carried by the parent) and its origin at the bone head ``h_b``: node
-  translation ``h_b - h_parent`` (the root: ``h_root``), identity rotation. Inverse bind matrices
-  are ``translate(-h_b)`` (canonical pose = bind pose);
+  translation ``h_b - h_parent`` (the root: ``h_root``), and as default rotation the model's
+  canonical pose (identity for Anny and MANO, whose canonical pose is the rest pose; SMPL-X's
+  A-pose otherwise). Inverse bind matrices are the inverse of the canonical-pose world matrices,
+  ``translate(-h_b) · T_b(θ_c)⁻¹`` (``translate(-h_b)`` for a zero canonical pose): the canonical
+  mesh is the bind pose;
 * skinning: ``JOINTS_0`` (unsigned byte, or short past 256 bones) / ``WEIGHTS_0`` (float), the
   4 largest weights per vertex, renormalised to sum to one;
 * expression blendshapes as morph targets (``POSITION`` displacements, sparse accessors when few
@@ -20,8 +23,9 @@ What the file holds (one mesh node and one skin at the scene root, the skeleton 
   motion's frame times.
 
 With these frames, a node's local transform is exactly ``[D_b | h_b - h_parent]`` and its world
-transform times its inverse bind matrix is the project's bone transform ``T_b`` (see
-docs/ANIMATION.md), so a glTF viewer skins the mesh as :func:`havefun.motion.drive` does.
+transform times its inverse bind matrix is the project's canonical-to-pose transform
+``T_b(θ) · T_b(θ_c)⁻¹`` (see docs/ANIMATION.md), so a glTF viewer skins the mesh as
+:func:`havefun.motion.drive` does.
 
 :func:`read_glb` and :func:`accessor_data` read such files back (for tests and tools).
 """
@@ -311,15 +315,25 @@ def export_glb(
     kids: dict[int, list[int]] = {}
     for j, p in enumerate(parents):
         kids.setdefault(p, []).append(j)
+    canon = model.canonical_pose().detach().cpu().double()  # [J, 3] the bind pose
+    canon_q = _quat_track(canon[None])[0]
     for j in range(J):
         p = parents[j]
         t = heads[j] - (heads[p] if p >= 0 else 0.0)
         node = {"name": names[j], "translation": [float(x) for x in t]}
+        if float(canon[j].norm()) > 0.0:
+            node["rotation"] = [float(x) for x in canon_q[j]]
         if kids.get(j):
             node["children"] = [first_joint + c for c in kids[j]]
         b.add("nodes", node)
     ibm = np.tile(np.eye(4, dtype=np.float64), (J, 1, 1))
     ibm[:, :3, 3] = -heads
+    if bool(canon.any()):  # IBM_b = translate(-h_b) · T_b(θ_c)^-1
+        from havefun.body.base import rigid_inverse
+
+        with torch.no_grad():
+            t_c, _ = model.bone_transforms(canon[None].to(model.device, model.dtype), shape=sh)
+        ibm = ibm @ rigid_inverse(t_c[0].double().cpu()).numpy()
     ibm_acc = b.accessor(np.ascontiguousarray(ibm.transpose(0, 2, 1)).astype(np.float32).reshape(-1), "MAT4")  # column-major
     b.add("skins", {"name": "skeleton", "joints": [first_joint + j for j in range(J)], "inverseBindMatrices": ibm_acc, "skeleton": first_joint})
     b.doc["scenes"] = [{"name": "avatar", "nodes": [mesh_node, first_joint]}]
@@ -338,7 +352,7 @@ def export_glb(
         t_acc = b.accessor(times, "SCALAR", minmax=True)
         samplers, channels = [], []
         quats = _quat_track(pose)  # [T, J, 4]
-        moving = (pose.norm(dim=-1) > 1e-7).any(0)
+        moving = ((pose.double() - canon[None]).norm(dim=-1) > 1e-7).any(0)  # differs from the node's default rotation
         for j in range(J):
             if not bool(moving[j]) and j != 0:
                 continue

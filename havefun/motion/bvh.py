@@ -1,4 +1,4 @@
-"""BVH motion capture files: parsing, forward kinematics, and retargeting to the Anny rig.
+"""BVH motion capture files: parsing, forward kinematics, and retargeting to the Anny (or SMPL-X) rig.
 
 **Parsing** (:func:`parse_bvh`, :func:`load_bvh`): the HIERARCHY (ROOT / JOINT / End Site blocks
 with OFFSET and CHANNELS, channels in any order and number: ``Xposition Yposition Zposition
@@ -32,6 +32,10 @@ of Anny points exactly where the BVH segment points, in every frame. The root tr
 BVH root's displacement from the first frame (or from its rest OFFSET), scaled by the ratio of the
 leg lengths (hip-knee-ankle) of the two skeletons, so the feet travel the right distance for
 Anny's size.
+
+The joint maps name Anny bones; a rig with reference aliases (SMPL-X, ``model.bone_aliases``)
+resolves them to its own joints (``upperarm01.L`` -> ``left_shoulder``), and map entries it has no
+counterpart for (``neck03``, ``pelvis.L``) drive nothing.
 """
 
 from __future__ import annotations
@@ -633,14 +637,23 @@ def retarget_bvh(
             f"its joints are {bvh.names}"
         )
     names = list(model.joint_names)
-    aidx = {n: i for i, n in enumerate(names)}
+    # own names and reference (Anny) aliases: the maps name Anny bones, SMPL-X resolves them to its joints
+    aidx = model.bone_lookup() if hasattr(model, "bone_lookup") else {n: i for i, n in enumerate(names)}
+    aliased = bool(getattr(model, "bone_aliases", None))
+    unmatched = []
     for bi, bones in mapped.items():
         for b in bones:
             if b not in aidx:
+                if aliased:  # an Anny bone this rig lacks (e.g. SMPL-X has no neck03 or pelvis.L): drives nothing
+                    unmatched.append(b)
+                    continue
                 raise BVHError(
                     f"{fn}: joint map {jmap.name!r} maps BVH joint {bvh.names[bi]!r} to Anny bone {b!r}, which the "
                     f"{getattr(model, 'kind', '?')} model does not have"
                 )
+    if unmatched:
+        log.info("retarget_bvh(): the %s model has no counterpart of the Anny bones %s; their BVH joints drive nothing",
+                 getattr(model, "model_id", "?"), sorted(set(unmatched)))
     if isinstance(axes, str):
         if axes not in _AXES:
             raise ValueError(f"{fn}: axes must be one of {sorted(_AXES)} or a 3x3 matrix, got {axes!r}")
@@ -671,7 +684,11 @@ def retarget_bvh(
     source: dict[int, int] = {}  # anny bone -> bvh joint
     for a, bones in mapped.items():
         for bname in bones:
+            if bname not in aidx:
+                continue
             b = aidx[bname]
+            if source.get(b) == a:  # several reference bones of one rig bone (SMPL-X's toes): once
+                continue
             if b in source:
                 raise BVHError(f"{fn}: Anny bone {bname!r} is mapped from two BVH joints ({bvh.names[source[b]]!r}, {bvh.names[a]!r})")
             source[b] = a
@@ -684,7 +701,7 @@ def retarget_bvh(
                 d_bvh = rest_b[c] - rest_b[a]
                 for k in _subtree(bvh.parents, c):
                     if k in mapped:
-                        cands = [aidx[x] for x in mapped[k] if is_desc(aidx[x], b) and aidx[x] != b]
+                        cands = [aidx[x] for x in mapped[k] if x in aidx and is_desc(aidx[x], b) and aidx[x] != b]
                         if cands:
                             d_anny = h[cands[0]] - h[b]
                         break

@@ -6,7 +6,10 @@ from the rest skeleton of the given model and shape (as :mod:`havefun.data.poses
 ``bone_direction`` / ``bend_axis``): an elbow flexes about ``d × t`` with ``d`` the forearm's rest
 direction and ``t`` the direction the hand should travel, fingers curl towards the palm normal of
 the rest hand, and so on. No per-rig hand-tuned axes, so the motions look right on any Anny shape
-(and the hand motions drive either the standalone hand model or the body's hands).
+(and the hand motions drive either the standalone hand model or the body's hands). Bones are
+named by their reference (Anny) names and the rotations are composed on the model's canonical
+pose, so the same motions drive SMPL-X (from its A-pose; ``talk`` opens SMPL-X's jaw bone, its
+expression PCA has no named face units) and MANO.
 
 Keyframes are interpolated with per-bone quaternion slerp and linear translation / expression
 (:func:`havefun.motion.interpolate_keyframes`). Body motions are grounded: the global
@@ -26,7 +29,7 @@ from typing import Callable, Optional
 import numpy as np
 import torch
 
-from havefun.data.poses import bend_axis, bone_direction
+from havefun.data.poses import bend_axis, bone_direction, canonical_frames, compose_on_canonical
 from havefun.motion.motion import Motion, interpolate_keyframes
 from havefun.motion.rotations import matrix_to_rotvec, rotvec_to_matrix
 
@@ -59,17 +62,19 @@ class PoseBuilder:
     """Compose anatomical rotations into one pose ``[J, 3]`` of ``model`` (float64 numpy inside).
 
     ``rotate(bone, axis, angle)`` turns ``bone`` (and its subtree) about the world axis ``axis`` of
-    the rest pose (carried by the posed parent, the convention of docs/BODY_MODELS.md), composed
-    after the rotations already on the bone. ``bend(bone, toward, angle)`` turns the bone's rest
+    the canonical pose (carried by the posed parent, the convention of docs/BODY_MODELS.md), composed
+    after the rotations already on the bone; the result is composed on the model's canonical pose
+    (:func:`havefun.data.poses.compose_on_canonical`: the rest pose for Anny, SMPL-X's A-pose).
+    Bones are named by the model's names or their reference (Anny) names (``model.find_bone``). ``bend(bone, toward, angle)`` turns the bone's rest
     direction towards ``toward``; ``twist(bone, angle)`` turns about the bone itself.
     """
 
     def __init__(self, model, shape=None, joints: Optional[np.ndarray] = None):
         self.names = list(model.joint_names)
         self.parents = [int(p) for p in model.parents.tolist()]
-        if joints is None:
-            joints = model.rest_joints(shape)[0].detach().cpu().double().numpy()
-        self.joints = joints
+        self.lookup = model.bone_lookup() if hasattr(model, "bone_lookup") else {n: i for i, n in enumerate(self.names)}
+        canon_joints, self._acc, self._dc = canonical_frames(model, shape)
+        self.joints = canon_joints if joints is None else joints
         self.rot = np.tile(np.eye(3), (len(self.names), 1, 1))
 
     def reset(self) -> "PoseBuilder":
@@ -77,17 +82,16 @@ class PoseBuilder:
         return self
 
     def has(self, bone: str) -> bool:
-        return bone in self.names
+        return bone in self.lookup
 
     def index(self, bone: str) -> int:
         try:
-            return self.names.index(bone)
-        except ValueError:
-            raise ValueError(f"PoseBuilder: the model has no bone {bone!r}") from None
+            return self.lookup[bone]
+        except KeyError:
+            raise ValueError(f"PoseBuilder: the model has no bone {bone!r} (nor an alias of it)") from None
 
     def dir(self, bone: str) -> np.ndarray:
-        self.index(bone)
-        return bone_direction(self.joints, self.names, self.parents, bone)
+        return bone_direction(self.joints, self.names, self.parents, self.names[self.index(bone)])
 
     def head(self, bone: str) -> np.ndarray:
         return self.joints[self.index(bone)]
@@ -105,11 +109,16 @@ class PoseBuilder:
         return self.rotate(bone, bend_axis(d, np.asarray(toward, dtype=np.float64)), angle)
 
     def twist(self, bone: str, angle: float) -> "PoseBuilder":
-        return self.rotate(bone, self.dir(bone), angle)
+        """Turn about the bone's own direction, applied before its other rotations (so a twist bone
+        folded into its parent by an alias, as SMPL-X's forearm twist, still twists the limb)."""
+        b = self.index(bone)
+        r = rotvec_to_matrix(torch.from_numpy(self.dir(bone) * float(angle))).numpy()
+        self.rot[b] = self.rot[b] @ r
+        return self
 
     def pose(self) -> torch.Tensor:
-        """float32 ``[J, 3]`` axis-angle."""
-        return matrix_to_rotvec(torch.from_numpy(self.rot)).float()
+        """float32 ``[J, 3]`` axis-angle (the rotations composed on the canonical pose)."""
+        return matrix_to_rotvec(torch.from_numpy(compose_on_canonical(self.rot, self.parents, self._acc, self._dc))).float()
 
 
 def _smooth(x: float) -> float:
@@ -144,14 +153,15 @@ def _sample(model, shape, name, fps, key_times, make_key: Callable[[PoseBuilder,
 
 
 # ------------------------------------------------------------------------------------------ helpers
-def palm_normal(joints: np.ndarray, names: list[str], side: str = "R") -> np.ndarray:
+def palm_normal(joints: np.ndarray, names, side: str = "R") -> np.ndarray:
     """Unit normal out of the palm of the ``side`` hand ("R" or "L") of a rest skeleton.
 
     From the wrist→middle-knuckle direction ``f`` and the pinky→index-knuckle direction ``a``:
     ``a × f`` for a right hand, ``f × a`` for a left one (mirror images). For the hand model this is
-    +Z (docs/BODY_MODELS.md); for the body's A-pose, the palms face the thighs.
+    +Z (docs/BODY_MODELS.md); for the body's A-pose, the palms face the thighs. ``names`` is the list
+    of bone names, or a ``{name: index}`` lookup (``model.bone_lookup()``, reference names included).
     """
-    idx = {n: i for i, n in enumerate(names)}
+    idx = names if isinstance(names, dict) else {n: i for i, n in enumerate(names)}
     need = [f"wrist.{side}", f"finger3-1.{side}", f"finger2-1.{side}", f"finger5-1.{side}"]
     miss = [n for n in need if n not in idx]
     if miss:
@@ -162,20 +172,32 @@ def palm_normal(joints: np.ndarray, names: list[str], side: str = "R") -> np.nda
     return n / max(np.linalg.norm(n), 1e-12)
 
 
+def _ref_names(model) -> list[str]:
+    return model.reference_names() if hasattr(model, "reference_names") else list(model.joint_names)
+
+
+def _find(model, name: str) -> Optional[int]:
+    if hasattr(model, "find_bone"):
+        return model.find_bone(name)
+    return model.joint_names.index(name) if name in model.joint_names else None
+
+
 def ground_motion(motion: Motion, model, shape=None, bones: Optional[list[str]] = None) -> Motion:
     """Set the vertical translation so the lowest of ``bones`` (default: the feet and toes) stays at
-    its rest height in every frame (feet on the floor, no floating or sinking)."""
-    names = list(model.joint_names)
+    its height in the canonical pose in every frame (feet on the floor, no floating or sinking).
+    ``bones`` are own or reference names."""
     if bones is None:
-        bones = [n for n in names if n.startswith("foot") or n.startswith("toe")]
-    idx = [names.index(b) for b in bones if b in names]
+        idx = [b for b, n in enumerate(_ref_names(model)) if n.startswith("foot") or n.startswith("toe")]
+    else:
+        idx = [i for i in (_find(model, b) for b in bones) if i is not None]
     if not idx:
         return motion
     pose, transl, _ = motion.for_model(model)
     sh = None if shape is None else torch.as_tensor(shape, dtype=torch.float32, device=model.device).reshape(1, -1)
     with torch.no_grad():
         _, posed = model.bone_transforms(pose, shape=sh, transl=torch.zeros_like(transl))
-        rest = model.rest_joints(sh)
+        canon = model.canonical_pose()
+        rest = model.rest_joints(sh) if not bool(canon.any()) else model.bone_transforms(canon[None], shape=sh)[1]
     floor_rest = rest[0, idx, 1].min()
     floor = posed[:, idx, 1].min(dim=1).values
     new_t = motion.transl.clone()
@@ -192,21 +214,22 @@ def _expr(model, **values) -> torch.Tensor:
 
 
 def _require(model, kind: str, fn: str) -> None:
-    if kind == "body" and not all(n in model.joint_names for n in ("upperleg01.L", "upperarm01.R", "spine01", "head")):
-        raise ValueError(f"{fn}: needs the body model (bones upperleg01.L, upperarm01.R, spine01, head)")
+    need = ("upperleg01.L", "upperarm01.R", "spine01", "head")
+    if kind == "body" and not all(_find(model, n) is not None for n in need):
+        raise ValueError(f"{fn}: needs the body model (bones upperleg01.L, upperarm01.R, spine01, head or their aliases)")
 
 
 def _hand_side(model, side: Optional[str]) -> str:
     if side is None:
-        side = "R" if "wrist.R" in model.joint_names else "L"
-    if side not in ("L", "R") or f"wrist.{side}" not in model.joint_names:
+        side = "R" if _find(model, "wrist.R") is not None else "L"
+    if side not in ("L", "R") or _find(model, f"wrist.{side}") is None:
         raise ValueError(f"hand motions: side must be 'L' or 'R' with bone wrist.{side} in the model, got {side!r}")
     return side
 
 
 # ------------------------------------------------------------------------------------------ body
 def _arm_down(pb: PoseBuilder, side: str, amount: float) -> None:
-    """Lower the arm from Anny's A-pose (towards -Y) by ``amount`` rad."""
+    """Lower the arm from the canonical A-pose (towards -Y) by ``amount`` rad."""
     pb.bend(f"upperarm01.{side}", -Y, amount)
 
 
@@ -332,7 +355,8 @@ def turn(model, shape=None, fps: float = 30.0, angle: float = 1.4) -> Motion:
 
 def talk(model, shape=None, fps: float = 30.0, duration: float = 4.0, seed: int = 0) -> Motion:
     """Talking: syllable-rate jaw and lip motion through the 52 face units (jawOpen, mouthFunnel,
-    mouthSmile*, ...), blinks, brow raises, head nods and hand gestures."""
+    mouthSmile*, ...), blinks, brow raises, head nods and hand gestures. Models without these face
+    units but with a ``jaw`` bone (SMPL-X) open the jaw bone instead (about +X, up to 0.35 rad)."""
     _require(model, "body", "talk()")
     rng = np.random.default_rng(seed)
     step = 0.1
@@ -364,6 +388,8 @@ def talk(model, shape=None, fps: float = 30.0, duration: float = 4.0, seed: int 
             cheekSquintLeft=0.15,
             cheekSquintRight=0.15,
         )
+        if "jawOpen" not in model.expression_names and pb.has("jaw"):
+            pb.rotate("jaw", X, 0.35 * jaw / 0.6)
         pb.rotate("neck01", X, 0.05 * math.sin(2 * math.pi * t / 0.9))
         pb.rotate("head", X, 0.06 * math.sin(2 * math.pi * t / 0.9 + 0.4))
         pb.rotate("head", Y, 0.12 * math.sin(2 * math.pi * t / 2.3))
@@ -386,7 +412,7 @@ class _Hand:
 
     def __init__(self, pb: PoseBuilder, side: str):
         self.pb, self.side = pb, side
-        self.palm = palm_normal(pb.joints, pb.names, side)
+        self.palm = palm_normal(pb.joints, pb.lookup, side)
         self.knuckle = {f: pb.head(f"finger{f}-1.{side}") for f in range(2, 6)}
 
     def b(self, f: int, k: int) -> str:

@@ -4,6 +4,8 @@
   xatlas atlas), clips fist + count.
 * ``body_export``: the body template with a procedural UV texture (its own UVs), expression
   blendshapes as morph targets, clips walk + talk (talk drives the morph weights).
+* ``smplx_export``: the synthetic SMPL-X template (a non-zero canonical pose: the A-pose is the
+  bind pose), clips walk + wave.
 """
 
 import os
@@ -75,6 +77,23 @@ def body_export(tmp_path_factory, body_model):
     motions = [_short(builtin_motion(n, body_model, shape), 4) for n in ("walk", "talk")]
     baked = resolve_texture(mesh)
     summary = export_glb(mesh, out / "body.glb", motions, baked=baked)
+    return dict(dir=out, mesh=mesh, motions=motions, baked=baked, summary=summary, path=summary.path)
+
+
+@pytest.fixture(scope="session")
+def smplx_export(tmp_path_factory, synthetic_model_dir):
+    """The synthetic SMPL-X template (canonical A-pose = bind pose, its own UVs), clips walk + wave."""
+    from havefun.body import load_model
+    from havefun.export import export_glb, resolve_texture
+    from havefun.motion import DrivableMesh, builtin_motion
+
+    model = load_model("body", backend="smplx", model_dir=synthetic_model_dir)
+    out = tmp_path_factory.mktemp("smplx")
+    shape = torch.linspace(-1.0, 1.0, model.num_shape)
+    mesh = DrivableMesh.from_template(model, shape, texture=procedural_texture(64), name="smplx")
+    motions = [_short(builtin_motion(n, model, shape), 4) for n in ("walk", "wave")]
+    baked = resolve_texture(mesh)
+    summary = export_glb(mesh, out / "smplx.glb", motions, baked=baked)
     return dict(dir=out, mesh=mesh, motions=motions, baked=baked, summary=summary, path=summary.path)
 
 

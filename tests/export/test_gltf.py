@@ -16,7 +16,7 @@ def _prim(doc):
     return doc["meshes"][0]["primitives"][0]
 
 
-@pytest.mark.parametrize("which", ["hand_export", "body_export"])
+@pytest.mark.parametrize("which", ["hand_export", "body_export", "smplx_export"])
 def test_structure_round_trip(which, request):
     ex = request.getfixturevalue(which)
     model, summary = ex["mesh"].model, ex["summary"]
@@ -106,7 +106,7 @@ def _gltf_skin(doc, blob, anim_index, frame):
     return np.einsum("vij,vj->vi", blend[:, :3, :3], pos) + blend[:, :3, 3]
 
 
-@pytest.mark.parametrize("which", ["hand_export", "body_export"])
+@pytest.mark.parametrize("which", ["hand_export", "body_export", "smplx_export"])
 def test_skinning_matches_drive(which, request):
     """A glTF viewer's skinning of the GLB (node hierarchy, inverse bind matrices, top-4 weights,
     morph targets) equals drive() with the same top-4 weights, frame by frame."""
@@ -123,7 +123,7 @@ def test_skinning_matches_drive(which, request):
             theirs = _gltf_skin(doc, blob, a, f)
             np.testing.assert_allclose(theirs, ours[f].numpy()[src_v], atol=2e-5, err_msg=f"{motion.name} frame {f}")
     # the talk clip's morph weights are the motion's expressions
-    if mesh.E is not None:
+    if mesh.E is not None and ex["motions"][1].expression is not None:
         anim = doc["animations"][1]
         ch = [c for c in anim["channels"] if c["target"]["path"] == "weights"][0]
         w = accessor_data(doc, blob, anim["samplers"][ch["sampler"]]["output"]).reshape(-1, mesh.E.shape[2])

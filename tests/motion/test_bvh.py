@@ -229,3 +229,28 @@ def test_load_bvh_motion_from_file(tmp_path, body):
     m = load_bvh_motion(p, body, torch.full((6,), 0.5))
     assert m.name == "walk" and m.num_frames == 4
     assert set(JOINT_MAPS) == {"cmu", "mixamo"}
+
+
+def test_cmu_retargets_to_smplx_through_the_reference_names(synthetic_model_dir):
+    """The CMU map names Anny bones; SMPL-X resolves them (``upperarm01.L`` -> ``left_shoulder``),
+    drops the ones it lacks (``pelvis.L``, ``neck03``), and its limb segments follow the BVH's."""
+    from havefun.body import load_model
+
+    smplx = load_model("body", backend="smplx", model_dir=synthetic_model_dir)
+    rng = np.random.default_rng(1)
+    n = 4
+    vals = {(name, c): rng.uniform(-35, 35, size=n) for name, _, _, ch in CMU_JOINTS if name != "Hips" for c in ch.split()}
+    vals[("Hips", "Xposition")] = np.linspace(0, 2, n)
+    bvh = parse_bvh(cmu_text(n, vals), "cmu_like.bvh")
+    m = retarget_bvh(bvh, smplx)
+    assert m.joint_names == smplx.joint_names
+    check_pose_validity(m, smplx)
+    j = _posed_joints(smplx, m)
+    pos = torch.from_numpy(bvh.global_positions())
+    segs = [("LeftArm", "LeftForeArm", "left_shoulder", "left_elbow"), ("LeftForeArm", "LeftHand", "left_elbow", "left_wrist"),
+            ("RightUpLeg", "RightLeg", "right_hip", "right_knee"), ("LeftLeg", "LeftFoot", "left_knee", "left_ankle")]
+    for a, b, ea, eb in segs:
+        ia, ib = bvh.names.index(a), bvh.names.index(b)
+        ja, jb = smplx.joint_names.index(ea), smplx.joint_names.index(eb)
+        torch.testing.assert_close(_unit(j[:, jb] - j[:, ja]), _unit(pos[:, ib] - pos[:, ia]), atol=1e-5, rtol=0, msg=f"{a}->{b}")
+    assert float(m.transl[-1, 0]) > 0.1  # the hips travel
