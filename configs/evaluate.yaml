@@ -1,4 +1,4 @@
-# python -m havefun.evaluate run_dir=RUN [subject_dir=DIR] [out_dir=DIR]
+# python -m havefun.evaluate run_dir=RUN [subject_dir=DIR] [out_dir=DIR] [model_dir=DIR: the SMPL-X / MANO file, if it moved]
 defaults:
   - evaluate_schema
   - override hydra/job_logging: stdout

@@ -1,4 +1,5 @@
 # python -m havefun.reconstruct data.subject_dir=DIR data.shots=4 out_dir=RUN [subject=hand] [preset=paper] [method=template]
+#   [body_model=smplx | hand_model=mano] [model_dir=FOLDER] [model_options.gender=male]  (docs/BODY_MODELS.md)
 # Schema: havefun/config.py (ReconstructConfig); a typo or a bad value fails before any work starts.
 defaults:
   - reconstruct_schema
@@ -12,6 +13,11 @@ data:
   subject_dir: ???
   shots: 4
 out_dir: ???
+
+# the parametric model: Anny (open, the default) or the licensed SMPL-X / MANO files in model_dir
+body_model: anny           # anny | smplx
+hand_model: anny           # anny | mano
+model_dir: null            # folder with SMPLX_<GENDER>.npz|pkl and MANO_<SIDE>.pkl (null: $HAVEFUN_MODEL_DIR)
 
 hydra:
   run:

@@ -50,7 +50,7 @@ COLOR_MODES = ("field", "vertex")
 class AnimateConfig:
     run_dir: str = MISSING  # a reconstruction run folder (holds avatar.pt and meta.json)
     motions: Optional[list[str]] = None  # built-in motion names; None = all for the avatar's kind; [] = none
-    bvh: list[str] = field(default_factory=list)  # BVH files, retargeted to the Anny rig
+    bvh: list[str] = field(default_factory=list)  # BVH files, retargeted to the avatar's rig (Anny or SMPL-X)
     bvh_joint_map: str = "auto"  # auto | cmu | mixamo (havefun.motion.JOINT_MAPS)
     bvh_axes: str = "y_up"  # y_up | z_up: the BVH files' world frame
     fps: float = 30.0  # built-in motions are sampled at this rate, BVH files resampled to it
@@ -68,6 +68,7 @@ class AnimateConfig:
     texture_resolution: int = 1024  # baked UV atlas (export)
     require_viewer: bool = False  # fail (instead of warning) when three.js is not installed for the viewer
     device: str = "auto"
+    model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
     batch_size: int = 32  # frames per LBS batch
     render_batch: int = 4  # frames per rasterizer call
 
@@ -251,7 +252,7 @@ def animate(cfg: AnimateConfig) -> dict:
     meta_path = run / "meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     device = resolve_device(cfg.device)
-    avatar = Avatar.load(run / "avatar.pt", device=device)
+    avatar = Avatar.load(run / "avatar.pt", device=device, model_dir=cfg.model_dir)
     model, kind = avatar.model, avatar.model.kind
     shape = avatar.shape.reshape(-1)
     loaded = load_motions(cfg, model, shape, kind)  # before any heavy work: bad names / files fail fast

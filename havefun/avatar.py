@@ -28,7 +28,7 @@ from havefun.geometry import DMTet, TemplateMesh, lbs, require_nonempty, transfe
 from havefun.render import Cameras, render_mesh
 from havefun.texture import TextureField
 
-__all__ = ["TextureConfig", "AvatarConfig", "Avatar", "DrivableMesh", "METHODS"]
+__all__ = ["TextureConfig", "AvatarConfig", "Avatar", "DrivableMesh", "METHODS", "load_avatar_model"]
 
 METHODS = ("havefun", "template", "static")
 
@@ -153,6 +153,7 @@ class Avatar(nn.Module):
             "format": "havefun-avatar",
             "version": 1,
             "kind": self.model.kind,
+            "model": dict(getattr(self.model, "spec", {"backend": "anny", "kind": self.model.kind})),
             "config": asdict(self.cfg),
             "shape": self.shape.detach().cpu(),
             # the parametric model is rebuilt from its own cached asset, not stored here
@@ -160,12 +161,13 @@ class Avatar(nn.Module):
         }
 
     @staticmethod
-    def from_state(state: dict, model: Optional[ParametricModel] = None, device="cpu") -> "Avatar":
-        from havefun.body import load_model
-
+    def from_state(state: dict, model: Optional[ParametricModel] = None, device="cpu", model_dir=None) -> "Avatar":
+        """Rebuild an avatar from :meth:`state`. The parametric model is ``model`` or the one the
+        checkpoint names (``state["model"]``: backend and options; Anny when absent), loaded from
+        ``model_dir`` when given (a SMPL-X / MANO file that moved since the reconstruction)."""
         if state.get("format") != "havefun-avatar":
             raise ValueError("Avatar.from_state(): not a HaveFun avatar checkpoint (missing format tag)")
-        model = model or load_model(state["kind"], device=device)
+        model = model or load_avatar_model(state, device=device, model_dir=model_dir)
         cfg = dict(state["config"])
         tex = TextureConfig(**cfg.pop("texture"))
         avatar = Avatar(model, state["shape"].to(device), AvatarConfig(**cfg, texture=tex))
@@ -184,7 +186,7 @@ class Avatar(nn.Module):
         return path
 
     @staticmethod
-    def load(path, device="cpu") -> "Avatar":
+    def load(path, device="cpu", model_dir=None) -> "Avatar":
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"Avatar.load(): no avatar checkpoint at {path}")
@@ -194,4 +196,22 @@ class Avatar(nn.Module):
             raise ValueError(f"Avatar.load(): {path} is not a readable checkpoint ({type(e).__name__}: {e})") from e
         if isinstance(state, dict) and "avatar" in state:
             state = state["avatar"]
-        return Avatar.from_state(state, device=device)
+        return Avatar.from_state(state, device=device, model_dir=model_dir)
+
+
+def load_avatar_model(state: dict, device="cpu", model_dir=None) -> ParametricModel:
+    """The parametric model an avatar checkpoint was made with (``state["model"]``, the model's
+    ``spec``: backend, kind, model file and options), ``model_dir`` replacing the recorded file."""
+    from havefun.body import ModelFileError, load_model
+
+    spec = dict(state.get("model") or {"backend": "anny", "kind": state["kind"]})
+    kind = spec.pop("kind", state["kind"])
+    if model_dir is not None:
+        spec["model_dir"] = str(model_dir)
+    try:
+        return load_model(kind, device=device, **spec)
+    except ModelFileError as e:
+        raise ValueError(
+            f"the avatar was made with the {spec.get('backend')} {kind} model at {spec.get('model_dir')}, which cannot be loaded "
+            f"now ({e}); pass model_dir= pointing at the model file or its folder"
+        ) from e

@@ -16,6 +16,9 @@ from havefun.avatar import TextureConfig
 from havefun.guidance.base import GuidanceConfig
 
 __all__ = [
+    "ModelOptions",
+    "model_kwargs",
+    "check_model_choice",
     "DataConfig",
     "ModelConfig",
     "LossConfig",
@@ -25,6 +28,54 @@ __all__ = [
     "register_configs",
     "validate_reconstruct",
 ]
+
+
+@dataclass
+class ModelOptions:
+    """Options of the licensed backends (``body_model=smplx``, ``hand_model=mano``); Anny ignores them."""
+
+    gender: str = "neutral"  # SMPL-X: neutral | male | female (SMPLX_<GENDER>.npz / .pkl)
+    side: str = "right"  # MANO: right | left (MANO_<SIDE>.pkl); the benchmark's hand is a right hand
+    num_betas: int = 10  # shape coefficients (SMPL-X up to 300 with the 2020 files, MANO up to 10)
+    num_expression: int = 10  # SMPL-X expression coefficients (up to 100 / 10)
+    pose_correctives: bool = True  # SMPL-X / MANO pose blendshapes in the model's forward()
+
+
+def model_kwargs(kind: str, body_model: str = "anny", hand_model: str = "anny", model_dir: Optional[str] = None,
+                 options: Optional[ModelOptions] = None) -> dict:
+    """Keyword arguments of :func:`havefun.body.load_model` (after ``kind``) for a config's choice."""
+    backend = body_model if kind == "body" else hand_model
+    if backend == "anny":
+        return {"backend": "anny"}
+    o = options or ModelOptions()
+    kw = {"backend": backend, "model_dir": model_dir, "num_betas": o.num_betas, "pose_correctives": o.pose_correctives}
+    if backend == "smplx":
+        kw.update(gender=o.gender, num_expression=o.num_expression)
+    else:
+        kw.update(side=o.side)
+    return kw
+
+
+def check_model_choice(body_model: str, hand_model: str, options: Optional[ModelOptions]) -> list[str]:
+    """Problems of a config's model choice (empty when fine)."""
+    from havefun.body import BACKENDS
+    from havefun.body.smpl_model import GENDERS, SIDES
+
+    problems = []
+    if body_model not in BACKENDS["body"]:
+        problems.append(f"body_model must be one of {list(BACKENDS['body'])}, got {body_model!r}")
+    if hand_model not in BACKENDS["hand"]:
+        problems.append(f"hand_model must be one of {list(BACKENDS['hand'])}, got {hand_model!r}")
+    o = options or ModelOptions()
+    if o.gender not in GENDERS:
+        problems.append(f"model_options.gender must be one of {list(GENDERS)}, got {o.gender!r}")
+    if o.side not in SIDES:
+        problems.append(f"model_options.side must be one of {list(SIDES)}, got {o.side!r}")
+    if o.num_betas < 1:
+        problems.append(f"model_options.num_betas must be >= 1, got {o.num_betas}")
+    if o.num_expression < 0:
+        problems.append(f"model_options.num_expression must be >= 0, got {o.num_expression}")
+    return problems
 
 
 @dataclass
@@ -80,6 +131,10 @@ class OptimConfig:
 class ReconstructConfig:
     kind: str = MISSING  # body | hand (set by the subject group; must match the data)
     method: str = "havefun"  # havefun | template | static
+    body_model: str = "anny"  # anny | smplx (the licensed SMPL-X files in model_dir)
+    hand_model: str = "anny"  # anny | mano (the licensed MANO files in model_dir)
+    model_dir: Optional[str] = None  # folder with SMPLX_*.npz|pkl / MANO_*.pkl (default $HAVEFUN_MODEL_DIR)
+    model_options: ModelOptions = field(default_factory=ModelOptions)
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
@@ -103,6 +158,7 @@ class EvaluateConfig:
     out_dir: Optional[str] = None  # default: <run_dir>/eval
     device: str = "auto"
     chunk: int = 8  # views rendered per call
+    model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
 
 
 def validate_reconstruct(cfg: ReconstructConfig) -> None:
@@ -112,6 +168,7 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     problems = []
     if cfg.kind not in ("body", "hand"):
         problems.append(f"kind must be 'body' or 'hand', got {cfg.kind!r}")
+    problems += check_model_choice(cfg.body_model, cfg.hand_model, cfg.model_options)
     if cfg.method not in METHODS:
         problems.append(f"method must be one of {METHODS}, got {cfg.method!r}")
     if not 1 <= cfg.data.shots <= 8:

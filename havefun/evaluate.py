@@ -60,7 +60,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
         raise ValueError("evaluate: subject_dir is not given and the run's meta.json does not name it")
     device = resolve_device(cfg.device)
     subject = load_subject(subject_dir, splits=("train", "eval"))
-    avatar = Avatar.load(run / "avatar.pt", device=device)
+    avatar = Avatar.load(run / "avatar.pt", device=device, model_dir=cfg.model_dir)
     ev = subject.batch("eval", device=device)
     cams = ev["cameras"]
     with torch.no_grad():
@@ -86,7 +86,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     with atomic_path(out_dir / "eval_grid.png") as tmp:
         iio.imwrite(tmp, grid)
     info = {"run_dir": str(run), "subject": str(subject_dir), "method": meta.get("method"), "variant": meta.get("variant", ""), "shots": shots,
-            "kind": subject.meta.kind, "n_views": len(cams)}
+            "kind": subject.meta.kind, "model": subject.meta.model, "n_views": len(cams)}
     write_metrics_json(out_dir / "metrics.json", metrics, info)
     return metrics
 

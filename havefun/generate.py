@@ -2,15 +2,21 @@
 
 ``python -m havefun.generate kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000``
 
+``body_model=smplx`` / ``hand_model=mano`` (with ``model_dir=``) build the subject from the licensed
+SMPL-X / MANO model instead (same protocol; its parameters are then for that model).
+
 (``python -m havefun.data.benchmark`` generates whole splits from the command line.)
 """
 
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Optional
 
 from omegaconf import MISSING
+
+from havefun.config import ModelOptions
 
 __all__ = ["GenerateConfig", "main"]
 
@@ -28,16 +34,26 @@ class GenerateConfig:
     shading: bool = True
     noise_level: float = 0.0
     overwrite: bool = True
+    body_model: str = "anny"  # anny | smplx
+    hand_model: str = "anny"  # anny | mano
+    model_dir: Optional[str] = None  # folder with the SMPL-X / MANO files (default $HAVEFUN_MODEL_DIR)
+    model_options: ModelOptions = field(default_factory=ModelOptions)
 
 
 def generate(cfg: GenerateConfig):
     from havefun.body import load_model
+    from havefun.config import check_model_choice, model_kwargs
     from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject, subject_name, subject_seed
+
+    problems = check_model_choice(cfg.body_model, cfg.hand_model, cfg.model_options)
+    if problems:
+        raise ValueError("invalid generate config: " + "; ".join(problems))
+    model = load_model(cfg.kind, **model_kwargs(cfg.kind, cfg.body_model, cfg.hand_model, cfg.model_dir, cfg.model_options))
 
     bcfg = BenchmarkConfig(kind=cfg.kind, resolution=cfg.resolution, supersample=cfg.supersample, n_eval=cfg.n_eval,
                            texture_resolution=cfg.texture_resolution, shading=cfg.shading, noise=NoiseConfig(level=cfg.noise_level))
     name = subject_name(cfg.kind, cfg.split, cfg.index)
-    return generate_subject(load_model(cfg.kind), cfg.kind, subject_seed(cfg.split, cfg.index), cfg.out_dir, bcfg, name=name, overwrite=cfg.overwrite)
+    return generate_subject(model, cfg.kind, subject_seed(cfg.split, cfg.index), cfg.out_dir, bcfg, name=name, overwrite=cfg.overwrite)
 
 
 def _register():

@@ -33,7 +33,8 @@ import torch.nn.functional as F
 
 from havefun.config import ReconstructConfig, register_configs, validate_reconstruct
 
-__all__ = ["reconstruct", "ReconstructionError", "main", "resolve_device", "prepare_views", "crop_views"]
+__all__ = ["reconstruct", "ReconstructionError", "main", "resolve_device", "prepare_views", "crop_views", "load_parametric_model",
+           "check_subject_model"]
 
 
 class ReconstructionError(RuntimeError):
@@ -73,8 +74,10 @@ def prepare_views(batch: dict, resolution: Optional[int]) -> dict:
 
 
 def _region_vertices(model, names_prefixes: tuple[str, ...], side: str | None = None) -> torch.Tensor:
-    """Template vertex indices dominated (weight > 0.5) by the bones with these name prefixes."""
-    cols = [b for b, n in enumerate(model.joint_names) if n.startswith(names_prefixes) and (side is None or n.endswith("." + side))]
+    """Template vertex indices dominated (weight > 0.5) by the bones whose reference (Anny) names
+    have these prefixes (``model.reference_names()``: SMPL-X's ``left_wrist`` is ``wrist.L``)."""
+    names = model.reference_names() if hasattr(model, "reference_names") else list(model.joint_names)
+    cols = [b for b, n in enumerate(names) if n.startswith(names_prefixes) and (side is None or n.endswith("." + side))]
     if not cols:
         return torch.zeros(0, dtype=torch.long)
     w = model.skin_weights[:, cols].sum(1)
@@ -93,7 +96,7 @@ def crop_views(model, batch: dict, shape: torch.Tensor, resolution: int, full: d
 
     if model.kind != "body":
         return None
-    regions = [_region_vertices(model, ("head",)), _region_vertices(model, ("wrist", "finger", "metacarpal"), "L"),
+    regions = [_region_vertices(model, ("head", "jaw")), _region_vertices(model, ("wrist", "finger", "metacarpal"), "L"),
                _region_vertices(model, ("wrist", "finger", "metacarpal"), "R")]
     if any(len(r) == 0 for r in regions):
         return None
@@ -198,7 +201,6 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     from omegaconf import OmegaConf
 
     from havefun.avatar import Avatar
-    from havefun.body import load_model
     from havefun.data.loader import DatasetError, load_subject
     from havefun.geometry import EmptySurfaceError, laplacian_normal_loss, sdf_reg_loss
     from havefun.io import atomic_path, write_json_atomic
@@ -223,7 +225,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     batch = subject.batch("train", n=cfg.data.shots, device=device)
     full = dict(batch)
     tgt = prepare_views(batch, cfg.data.resolution)
-    model = load_model(cfg.kind, device=device)
+    model = load_parametric_model(cfg, device)
+    check_subject_model(subject.meta, model, cfg.data.subject_dir)
     model.check_inputs = False
     shape = torch.as_tensor(subject.meta.shape, dtype=torch.float32, device=device)
     crops = None
@@ -318,6 +321,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     write_json_atomic(run_dir / "meta.json", {
         "subject": str(cfg.data.subject_dir),
         "kind": cfg.kind,
+        "model": model.model_id,
         "method": cfg.method,
         "variant": cfg.tag,
         "shots": cfg.data.shots,
@@ -331,6 +335,38 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         "train_resolution": tgt["cameras"].width,
     })
     return run_dir
+
+
+def load_parametric_model(cfg: ReconstructConfig, device):
+    """The parametric model the config selects (``body_model`` / ``hand_model``, ``model_dir``,
+    ``model_options``); a missing or bad SMPL-X / MANO file is a :class:`ReconstructionError`."""
+    from havefun.body import ModelFileError, load_model
+    from havefun.config import model_kwargs
+
+    try:
+        return load_model(cfg.kind, device=device, **model_kwargs(cfg.kind, cfg.body_model, cfg.hand_model, cfg.model_dir, cfg.model_options))
+    except ModelFileError as e:
+        raise ReconstructionError(f"cannot load the {cfg.kind} model: {e}") from e
+
+
+def check_subject_model(meta, model, where) -> None:
+    """The subject's body-model parameters must be for ``model`` (same backend id and sizes)."""
+    option = "body_model" if model.kind == "body" else "hand_model"
+    problems = []
+    if meta.model != model.model_id:
+        problems.append(f"its parameters are for the {meta.model!r} model, the config loads {model.model_id!r}")
+    for field, ours, name in (("num_joints", model.num_joints, "joints"), ("num_shape", model.num_shape, "shape parameters"),
+                              ("num_expr", model.num_expr, "expression coefficients")):
+        theirs = getattr(meta, field)
+        if theirs is not None and int(theirs) != ours:
+            problems.append(f"it has {theirs} {name}, the model {ours}")
+    if problems:
+        from havefun.body import BACKENDS
+
+        family = str(meta.model).split("-")[0]
+        fix = (f"pass {option}={family}" if family in BACKENDS[model.kind] and family != model.backend
+               else "match model_options (gender, side, num_betas, num_expression) to the subject")
+        raise ReconstructionError(f"the subject at {where} does not fit the model: {'; '.join(problems)}; {fix}")
 
 
 def _avatar_config(cfg: ReconstructConfig):

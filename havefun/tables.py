@@ -4,7 +4,8 @@
 
 Each table is written as Markdown and CSV, with the paper's rows and columns and the paper's own
 figures alongside for reference (on FS-XHumans / FS-DART, which cannot be had here: ours are on
-FS-Anny-Body / FS-Anny-Hand, see docs/DATA.md). Rows are grouped by what distinguishes the runs
+FS-Anny-Body / FS-Anny-Hand, see docs/DATA.md; runs on subjects of the licensed backends are rows
+of their own, FS-SMPLX-Body / FS-MANO-Hand). Rows are grouped by what distinguishes the runs
 (method, shots, variant) and averaged over subjects; the number of subjects is shown.
 
 Tables: ``comparison`` (Table 2: HaveFun 2/4/8 shots vs the template and static baselines),
@@ -107,6 +108,7 @@ def _load(paths: list[str]) -> list[dict]:
         unseen = m.get("unseen") or {}
         rows.append({
             "kind": meta.get("kind"),
+            "model": meta.get("model") or f"anny-{meta.get('kind')}",
             "method": meta.get("method"),
             "shots": meta.get("shots"),
             "variant": meta.get("variant") or "",
@@ -128,14 +130,17 @@ ALIASES = {"ablation_normal_depth": {"base": "normal_depth"}}
 
 def _row_key(table: str, r: dict):
     if table == "comparison":
-        return (r["kind"], r["method"], r["shots"])
+        family = str(r.get("model") or "anny").split("-")[0]
+        # runs on the licensed backends (FS-SMPLX-Body, FS-MANO-Hand) are rows of their own
+        return (r["kind"], r["method"], r["shots"]) if family == "anny" else (r["kind"], r["method"], r["shots"], family)
     return ALIASES.get(table, {}).get(r["variant"], r["variant"])
 
 
 def _row_label(table: str, key) -> str:
     if table == "comparison":
-        kind, method, shots = key
-        return f"{'FS-Anny-Body' if kind == 'body' else 'FS-Anny-Hand'} | {method} | {shots}"
+        kind, method, shots = key[:3]
+        family = {"anny": "Anny", "smplx": "SMPLX", "mano": "MANO"}.get(key[3] if len(key) > 3 else "anny", str(key[3:]))
+        return f"FS-{family}-{'Body' if kind == 'body' else 'Hand'} | {method} | {shots}"
     return str(key)
 
 
@@ -150,7 +155,7 @@ def make_table(table: str, inputs: list[str]) -> tuple[str, list[dict]]:
     paper = PAPER[table]
     if table == "comparison":
         methods = ["havefun", "template", "static"]
-        order = sorted(groups, key=lambda k: (str(k[0]), methods.index(k[1]) if k[1] in methods else 9, k[2]))
+        order = sorted(groups, key=lambda k: (str(k[0]), str(k[3:]), methods.index(k[1]) if k[1] in methods else 9, k[2]))
     else:  # the paper's row order, then any others
         known = list(paper)
         order = sorted(groups, key=lambda k: (known.index(k) if k in known else len(known), str(k)))

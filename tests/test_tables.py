@@ -7,12 +7,15 @@ import pytest
 from havefun.tables import PAPER, TablesConfig, make_table, stage_costs, write_table
 
 
-def _metrics(path, kind, method, shots, variant, psnr, lpips=None):
+def _metrics(path, kind, method, shots, variant, psnr, lpips=None, model=None):
     path.parent.mkdir(parents=True, exist_ok=True)
     m = {"psnr": {"mean": psnr}, "psnr_masked": {"mean": psnr - 5}, "ssim": {"mean": 0.9},
          "lpips": {"mean": lpips, "reason": None if lpips is not None else "unavailable: test"},
          "unseen": {"psnr": {"mean": psnr - 1}}}
-    path.write_text(json.dumps({"meta": {"kind": kind, "method": method, "shots": shots, "variant": variant, "subject": str(path)}, "metrics": m}))
+    meta = {"kind": kind, "method": method, "shots": shots, "variant": variant, "subject": str(path)}
+    if model:
+        meta["model"] = model
+    path.write_text(json.dumps({"meta": meta, "metrics": m}))
     return str(path)
 
 
@@ -32,6 +35,16 @@ def test_comparison_groups_and_averages(tmp_path):
     assert "LPIPS n/a: unavailable: test" in md and "selfrecon" in md  # the paper-only rows are listed
     # havefun before template, as the paper orders methods
     assert [r["row"] for r in rows][:2] == ["FS-Anny-Body | havefun | 2", "FS-Anny-Body | template | 2"]
+
+
+def test_licensed_backend_runs_are_rows_of_their_own(tmp_path):
+    ins = [_metrics(tmp_path / "a.json", "body", "havefun", 4, "base", 20.0, model="anny-body"),
+           _metrics(tmp_path / "b.json", "body", "havefun", 4, "base", 24.0, model="smplx-neutral"),
+           _metrics(tmp_path / "c.json", "hand", "havefun", 4, "base", 26.0, model="mano-right")]
+    _, rows = make_table("comparison", ins)
+    by = {r["row"]: r for r in rows}
+    assert by["FS-Anny-Body | havefun | 4"]["psnr"] == pytest.approx(20.0)
+    assert by["FS-SMPLX-Body | havefun | 4"]["psnr"] == pytest.approx(24.0) and by["FS-MANO-Hand | havefun | 4"]["subjects"] == 1
 
 
 def test_ablation_rows_follow_the_paper_and_files(tmp_path):

@@ -110,6 +110,12 @@ class BenchmarkConfig:
             self.fov_y_deg = 34.0 if self.kind == "body" else 30.0
 
 
+def _source(model, kind: str) -> str:
+    """``fs-anny-body`` / ``fs-anny-hand`` (Anny), ``fs-smplx-body`` / ``fs-mano-hand`` (the licensed backends)."""
+    backend = getattr(model, "backend", "anny")
+    return SOURCES[kind] if backend == "anny" else f"fs-{backend}-{kind}"
+
+
 def subject_seed(split: str, index: int) -> int:
     if split == "eval":
         return EVAL_SEED_BASE + int(index)
@@ -142,19 +148,31 @@ def _lights(kind: str) -> tuple[torch.Tensor, torch.Tensor]:
     return dirs, cols
 
 
+def _shape_from_unit(model, unit) -> torch.Tensor:
+    """Shape parameters from samples ``unit`` in [0, 1] (centred at 0.5): Anny's phenotypes are the
+    samples themselves; other backends spread them around their default by ``model.shape_scale``
+    (SMPL betas: ``(u - 0.5) / 0.18``, i.e. standard-normal betas clipped to ±2.5)."""
+    u = torch.as_tensor(np.asarray(unit, dtype=np.float64), dtype=torch.float32)
+    if getattr(model, "backend", "anny") == "anny":
+        return u
+    return (model.shape_default.detach().cpu().float() + (u - 0.5) * float(model.shape_scale)).float()
+
+
 def make_identity(model, kind: str, seed: int, texture_resolution: int = 1024) -> Identity:
     """Sample and paint one identity (deterministic in ``seed``)."""
     from havefun.data import appearance
 
     if kind == "body":
         desc = appearance.sample_body_identity(seed, model.num_shape)
-        shape = torch.tensor(desc.shape, dtype=torch.float32)
+        shape = _shape_from_unit(model, desc.shape)
+        if getattr(model, "backend", "anny") != "anny":
+            desc.shape = [float(s) for s in shape]
         verts, _ = model.template(shape)
         tex, vmask = appearance.paint_body_texture(desc, model, verts, texture_resolution)
         offsets = appearance.body_offsets(desc, model, verts, vmask)
     else:
         rng = np.random.default_rng([seed, 0x5A])
-        shape = torch.tensor(np.clip(rng.normal(0.5, 0.18, size=model.num_shape), 0.05, 0.95), dtype=torch.float32)
+        shape = _shape_from_unit(model, np.clip(rng.normal(0.5, 0.18, size=model.num_shape), 0.05, 0.95))
         verts, _ = model.template(shape)
         from havefun.render.mesh_renderer import vertex_normals
 
@@ -259,7 +277,7 @@ def _simulate_estimates(maps: dict, i: int, cam_dist: float, rng: np.random.Gene
     return {"mask": est_mask, "normal": n.astype(np.float32), "depth": rel[..., None], "depth_kind": "relative"}
 
 
-def _noisy_params(pose, transl, shape, rng, noise: NoiseConfig, size_m: float):
+def _noisy_params(pose, transl, shape, rng, noise: NoiseConfig, size_m: float, shape_scale: float = 1.0, shape_range=(0.0, 1.0)):
     from havefun.data.poses import _matrix_to_rotvec, _rotvec_to_matrix
 
     L = float(noise.level)
@@ -271,7 +289,7 @@ def _noisy_params(pose, transl, shape, rng, noise: NoiseConfig, size_m: float):
         d = rng.normal(scale=sig, size=3)
         p[b] = _matrix_to_rotvec(_rotvec_to_matrix(d) @ _rotvec_to_matrix(p[b]))
     t = transl.numpy() + rng.normal(scale=noise.transl_sigma_m * L * size_m, size=3)
-    s = np.clip(shape.numpy() + rng.normal(scale=noise.shape_sigma * L, size=shape.shape), 0.0, 1.0)
+    s = np.clip(shape.numpy() + rng.normal(scale=noise.shape_sigma * L, size=shape.shape) * shape_scale, *shape_range)
     return torch.from_numpy(p).float(), torch.from_numpy(t).float(), torch.from_numpy(s).float()
 
 
@@ -345,7 +363,8 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
         maps = render_truth(model, ident, pose, expr if expr.numel() else None, cams, cfg)
         est = _simulate_estimates(maps, 0, radius, rng_noise, cfg.noise)
         transl = torch.zeros(3)
-        n_pose, n_transl, n_shape = _noisy_params(pose, transl, ident.shape, rng_noise, cfg.noise, size_m)
+        n_pose, n_transl, n_shape = _noisy_params(pose, transl, ident.shape, rng_noise, cfg.noise, size_m,
+                                                  getattr(model, "shape_scale", 1.0), getattr(model, "shape_range", (0.0, 1.0)))
         truth = {"pose": pose.tolist(), "transl": transl.tolist(), "expression": expr.tolist(), "archetype": arch}
         truths.append(truth)
         train_frames.append(
@@ -379,8 +398,8 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
     # the shared shape as a fitter would report it (noisy when noise is on)
     shape_est = np.mean([f.extra["truth"]["shape_noisy"] for f in train_frames], axis=0)
     meta = SubjectMeta(
-        kind=kind, model=MODEL_IDS[kind], num_joints=model.num_joints, num_shape=model.num_shape, num_expr=model.num_expr,
-        shape=shape_est.astype(np.float32), name=name, source=SOURCES[kind], seed=int(seed),
+        kind=kind, model=getattr(model, "model_id", MODEL_IDS[kind]), num_joints=model.num_joints, num_shape=model.num_shape, num_expr=model.num_expr,
+        shape=shape_est.astype(np.float32), name=name, source=_source(model, kind), seed=int(seed),
         notes=f"generated by havefun.data.benchmark at {cfg.resolution}px, supersample {cfg.supersample}",
         noise=asdict(cfg.noise), shape_names=list(model.shape_names), expression_names=list(model.expression_names),
         joint_names=list(model.joint_names),
@@ -391,11 +410,13 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
     return dst
 
 
-def generate_split(kind: str, split: str, count: int, out_root, cfg: Optional[BenchmarkConfig] = None, start: int = 0, overwrite: bool = False, progress: bool = True) -> list[Path]:
-    """Generate ``count`` subjects of ``split`` (``"eval"`` or ``"prior"``) under ``out_root``."""
+def generate_split(kind: str, split: str, count: int, out_root, cfg: Optional[BenchmarkConfig] = None, start: int = 0, overwrite: bool = False,
+                   progress: bool = True, model=None) -> list[Path]:
+    """Generate ``count`` subjects of ``split`` (``"eval"`` or ``"prior"``) under ``out_root``
+    (with ``model``, default the Anny model of ``kind``)."""
     from havefun.body import load_model
 
-    model = load_model(kind)
+    model = model if model is not None else load_model(kind)
     cfg = cfg or BenchmarkConfig(kind=kind)
     out = []
     for i in range(start, start + count):
@@ -421,10 +442,18 @@ def main(argv=None) -> int:
     p.add_argument("--noise-level", type=float, default=1.0)
     p.add_argument("--no-shading", action="store_true")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--model", choices=["anny", "smplx", "mano"], default="anny", help="body model backend (smplx: body, mano: hand)")
+    p.add_argument("--model-dir", default=None, help="folder with SMPLX_*.npz|pkl / MANO_*.pkl (default $HAVEFUN_MODEL_DIR)")
+    p.add_argument("--gender", default="neutral", help="SMPL-X gender: neutral | male | female")
     a = p.parse_args(argv)
+    from havefun.body import load_model
+
+    if a.model != "anny" and {"body": "smplx", "hand": "mano"}[a.kind] != a.model:
+        p.error(f"--model {a.model} is not a {a.kind} model (body: anny | smplx, hand: anny | mano)")
+    model = load_model(a.kind, backend=a.model, model_dir=a.model_dir, gender=a.gender)
     cfg = BenchmarkConfig(kind=a.kind, resolution=a.resolution, supersample=a.supersample, n_eval=a.n_eval,
                           texture_resolution=a.texture_resolution, shading=not a.no_shading, noise=NoiseConfig(level=a.noise_level))
-    generate_split(a.kind, a.split, a.count, a.out, cfg, start=a.start, overwrite=a.overwrite)
+    generate_split(a.kind, a.split, a.count, a.out, cfg, start=a.start, overwrite=a.overwrite, model=model)
     return 0
 
 

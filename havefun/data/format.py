@@ -112,6 +112,10 @@ KNOWN_MODELS: dict[str, ModelInfo] = {
     # [0, 1]; its 52 face-unit expressions are ARKit-style activations in [0, 1].
     "anny-body": ModelInfo(kind="body", shape_range=(0.0, 1.0), expression_range=(0.0, 1.0)),
     "anny-hand": ModelInfo(kind="hand", shape_range=(0.0, 1.0), expression_range=(0.0, 1.0)),
+    # the licensed backends (havefun.body.smpl_model): betas and expression PCA coefficients are
+    # unbounded standard-deviation units (the model itself refuses |β| > 10)
+    **{f"smplx-{g}": ModelInfo(kind="body", shape_range=None, expression_range=None) for g in ("neutral", "male", "female")},
+    **{f"mano-{s}": ModelInfo(kind="hand", shape_range=None, expression_range=None) for s in ("right", "left")},
 }
 """Backend ids with known ranges. Other ids are accepted (ranges then come from subject.json only)."""
 
