@@ -1,4 +1,4 @@
-# FS-Anny benchmark subjects (havefun.generate): 8 training images, 24 evaluation views.
+# FS-Anny benchmark subjects (havefun.generate): 8 training images, 24 evaluation views (config models: Anny, or SMPL-X / MANO).
 
 
 rule generate_subject:
@@ -13,6 +13,7 @@ rule generate_subject:
         index=lambda w: subject_index(w.subject),
         split=lambda w: w.subject.split("_")[1],
         b=config["benchmark"],
+        models=quoted(model_overrides()),
     threads: 1
     conda:
         "../environment.yml"
@@ -20,7 +21,7 @@ rule generate_subject:
         "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.generate kind={params.kind} split={params.split} index={params.index}"
         " out_dir={output.subject} resolution={params.b[resolution]} supersample={params.b[supersample]}"
         " n_eval={params.b[n_eval]} texture_resolution={params.b[texture_resolution]}"
-        " noise_level={params.b[noise_level]} > {log} 2>&1"
+        " noise_level={params.b[noise_level]} {params.models} > {log} 2>&1"
 
 
 rule contact_sheet:

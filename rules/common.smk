@@ -47,6 +47,19 @@ def variant_overrides(variant):
     return out
 
 
+def model_overrides():
+    """Hydra overrides selecting the parametric models (config["models"]; Anny by default)."""
+    m = config.get("models") or {}
+    ov = [f"body_model={m.get('body') or 'anny'}", f"hand_model={m.get('hand') or 'anny'}"]
+    if m.get("model_dir"):
+        ov.append(f"model_dir={m['model_dir']}")
+    return ov
+
+
+def quoted(overrides):
+    return " ".join(f"'{o}'" for o in overrides)
+
+
 def guidance_on():
     return config.get("guidance", {}).get("backend", "none") != "none"
 
@@ -65,6 +78,7 @@ def reconstruct_overrides(wildcards):
     if guidance_on() and wildcards.method == "havefun":
         ov += ["guidance=own", f"guidance.checkpoint=results/prior/{kind}/prior.pt"]
     ov += variant_overrides(wildcards.variant)
+    ov += model_overrides()
     ov += list(config.get("reconstruct_overrides", []))
     return " ".join(f"'{o}'" for o in ov)
 

@@ -10,6 +10,10 @@ benchmark:
   n_eval: 24
   texture_resolution: 512
   noise_level: 0.0         # simulated estimator noise (0 = exact inputs)
+models:                    # the parametric models (docs/BODY_MODELS.md)
+  body: anny               # anny | smplx (the licensed SMPL-X files in model_dir)
+  hand: anny               # anny | mano (the licensed MANO files in model_dir)
+  model_dir: null          # folder with SMPLX_<GENDER>.npz|pkl / MANO_<SIDE>.pkl (null: $HAVEFUN_MODEL_DIR)
 shots: [2, 4, 8]
 baselines: [template, static]
 baseline_shots: [4]        # shots at which the baselines run (paper-style comparison: all shots)

@@ -56,6 +56,15 @@ properties:
     type: array
     items: {type: string}
     default: []
+  models:
+    description: the parametric models (docs/BODY_MODELS.md); smplx / mano read the licensed files in model_dir
+    type: object
+    additionalProperties: false
+    properties:
+      body: {type: string, enum: [anny, smplx], default: anny}
+      hand: {type: string, enum: [anny, mano], default: anny}
+      model_dir: {type: ["string", "null"], default: null}
+    default: {}
   reconstruct_overrides:
     description: extra Hydra overrides for every reconstruction (e.g. ["optim.iterations=50"])
     type: array
