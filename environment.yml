@@ -26,6 +26,7 @@ dependencies:
       - "imageio-ffmpeg>=0.5"
       - "pytest>=8.0"
       - "scikit-image>=0.22"
+      - "scipy>=1.10"
       - "diffusers>=0.30"
       - "transformers>=4.40"
       - "-e ."
