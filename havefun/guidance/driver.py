@@ -84,7 +84,8 @@ class SDSDriver:
         out = avatar.render(ncams, tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
         dv = relative_view(ref[:, 0], ref[:, 1], ref[:, 2], polar, azim, radius, radius_mode=self.prior.radius_mode,
                            radius_scale=self.gcfg.delta_radius_scale, device=self.device)
-        noise_gen = gen if self.device.type == "cpu" else None
+        # t and ε come from the run's (CPU) generator on every device, so a run, and its resume from a
+        # checkpoint, draw the same noise; the few numbers travel to the device
         res = self.prior.sds(out.rgb, self.cond, dv, t_range=self.gcfg.t_range_at(step, total),
-                             guidance_scale=self.gcfg.guidance_scale, generator=noise_gen)
+                             guidance_scale=self.gcfg.guidance_scale, generator=gen)
         return self.lambda_sds * res["loss"]
