@@ -10,19 +10,26 @@ vertices' skinning weights and blendshapes), in batches of ``--batch-size`` fram
 ``render_frames`` of driven frames at 512² (the Warp rasterizer, the project's lights). The
 canonical mesh and its skinning weights exist before timing starts (driving is LBS only). Each
 figure is the best of ``--repeats`` timed runs after a warm-up run, the device synchronised.
-``--write`` replaces this device's block of the "Animation" section of docs/PERFORMANCE.md.
+``--write`` replaces this device type's block of the "Animation" section of docs/PERFORMANCE.md
+(``--perf-file`` names another file).
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
 
-from _common import machine_line, sync, write_block
+from _common import add_write_args, machine_line, median_ms, write_section_blocks
 
-SECTION = "Animation: driving and rendering frames (`benchmarks/animate.py`)"
+TITLE = "Animation: driving and rendering frames"
+INTRO = (
+    "`havefun.motion.drive` (LBS + expression blendshapes per frame, in batches) of the body's `talk` and the "
+    "hand's `count` motion, on the model's template and on a dense stand-in mesh (points near random "
+    "template vertices with their skinning weights and blendshapes), and `render_frames` of driven "
+    "frames at 512² (Warp rasterizer). The canonical mesh and its skinning weights exist before timing starts. "
+    "Frames per second of the best of the timed runs after a warm-up run, the device synchronised."
+)
 
 
 def _repeat_motion(motion, frames: int):
@@ -34,15 +41,9 @@ def _repeat_motion(motion, frames: int):
 
 
 def _best_fps(fn, frames: int, device, repeats: int) -> float:
-    fn()  # warm-up (kernel compilation, caches)
-    best = float("inf")
-    for _ in range(repeats):
-        sync(device)
-        t = time.perf_counter()
-        fn()
-        sync(device)
-        best = min(best, time.perf_counter() - t)
-    return frames / best
+    """Frames per second of the fastest of ``repeats`` timed runs after one warm-up run (kernel compilation, caches)."""
+    _, fastest_ms = median_ms(fn, device, 1, repeats)
+    return frames / (fastest_ms / 1e3)
 
 
 def bench_kind(kind: str, device: torch.device, frames: int, verts_dense: int, batch: int, render_frames: int, repeats: int) -> list[dict]:
@@ -77,7 +78,7 @@ def bench_kind(kind: str, device: torch.device, frames: int, verts_dense: int, b
 
 
 def markdown(rows: list[dict], device: torch.device, batch: int) -> str:
-    lines = [f"### {device.type}", "", machine_line(device) + f" Frames driven in batches of {batch}.", "",
+    lines = [machine_line(device) + f" Frames driven in batches of {batch}.", "",
              "| subject | case | vertices | frames | frames / s |", "|---|---|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['kind']} | {r['case']} | {r['V']:,} | {r['frames']} | {r['fps']:,.1f} |")
@@ -94,7 +95,7 @@ def main(argv=None) -> None:
     p.add_argument("--render-frames", type=int, default=None, help="default 8 (cpu) / 60 (cuda)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads on the CPU")
-    p.add_argument("--write", action="store_true", help="update docs/PERFORMANCE.md")
+    add_write_args(p)
     a = p.parse_args(argv)
     device = torch.device(a.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -110,8 +111,8 @@ def main(argv=None) -> None:
     text = markdown(rows, device, a.batch_size)
     print("\n" + text)
     if a.write:
-        write_block(f"animate:{device.type}", text, section=SECTION)
-        print("wrote docs/PERFORMANCE.md")
+        write_section_blocks("animate", TITLE, INTRO, device, text, a.perf_file)
+        print(f"wrote {a.perf_file}")
 
 
 if __name__ == "__main__":

@@ -15,27 +15,24 @@ marching tets read their output sizes on the host once per step (the one host sy
     python benchmarks/dmtet.py --device cuda                     # the paper-scale grid (+ 64)
     python benchmarks/dmtet.py --device cuda --write             # update docs/PERFORMANCE.md
     python benchmarks/dmtet.py --from-json results.json --write  # write saved results
+
+``--write`` replaces this device type's block of the "DMTet" section of docs/PERFORMANCE.md
+(``--perf-file`` names another file).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import re
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from havefun.geometry import (  # noqa: E402
+from _common import add_write_args, machine_line, sync, write_section_blocks
+from havefun.geometry import (
     DMTet,
     TemplateMesh,
     canonical_to_pose_transforms,
@@ -43,10 +40,16 @@ from havefun.geometry import (  # noqa: E402
     require_nonempty,
     transfer_skinning,
 )
-from havefun.geometry._synthetic import SyntheticLimbModel  # noqa: E402
+from havefun.geometry._synthetic import SyntheticLimbModel
 
-PERF_MD = ROOT / "docs" / "PERFORMANCE.md"
 STAGES = ("extract", "transfer", "lbs", "backward")
+TITLE = "DMTet geometry step"
+INTRO = (
+    "One step = marching tets (Warp) + skinning transfer (Warp BVH) + LBS of `views` poses + backward to the "
+    "SDF and displacement. Median of timed steps after warm-up, device-synchronised; stage columns are medians "
+    "of their own (CUDA events on the GPU). The marching tets read the output size on the host once per step "
+    "(the only host sync). Warp's CPU kernels run single-threaded."
+)
 
 
 def load_template(kind: str, device, views: int, template_file: Path | None = None) -> dict:
@@ -91,12 +94,14 @@ def load_template(kind: str, device, views: int, template_file: Path | None = No
 
 
 class Timer:
+    """Stage marks within a step: CUDA events on the GPU, ``perf_counter`` on the CPU."""
+
     def __init__(self, device):
+        self.device = device
         self.cuda = device.type == "cuda"
 
     def sync(self):
-        if self.cuda:
-            torch.cuda.synchronize()
+        sync(self.device)
 
     def mark(self):
         if self.cuda:
@@ -162,40 +167,17 @@ def bench_grid(grid: str, tpl: dict, device, iters: int, warmup: int) -> dict:
     }
 
 
-def machine_info(device) -> dict:
-    import warp
-
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    except OSError:
-        rev = ""
-    if device.type == "cuda":
-        name = torch.cuda.get_device_name(device)
-    else:
-        name = platform.processor() or platform.machine()
-        try:
-            for line in open("/proc/cpuinfo"):
-                if line.startswith("model name"):
-                    name = line.split(":", 1)[1].strip()
-                    break
-        except OSError:
-            pass
-        name = f"{name}, {os.cpu_count()} cores (Warp CPU kernels single-threaded, torch {torch.get_num_threads()} threads)"
-    return {
-        "device": device.type,
-        "machine": name,
-        "torch": torch.__version__,
-        "warp": warp.__version__,
-        "python": platform.python_version(),
-        "commit": rev or "uncommitted",
-        "date": time.strftime("%Y-%m-%d"),
-    }
+def _legacy_line(info: dict) -> str:
+    """The machine line of a ``--json`` file saved before the shared machine line (its ``info`` dict)."""
+    return (f"Device **{info['device']}**: {info['machine']}; torch {info['torch']}, warp {info['warp']}, "
+            f"Python {info['python']}; commit `{info['commit']}`, {info['date']}.")
 
 
 def to_markdown(info: dict, rows: list[dict], template: str) -> str:
+    """This device's block: the machine line (``info["line"]``), the template and the table."""
+    line = info["line"] if "line" in info else _legacy_line(info)
     lines = [
-        f"Device **{info['device']}**: {info['machine']}; torch {info['torch']}, warp {info['warp']}, "
-        f"Python {info['python']}; commit `{info['commit']}`, {info['date']}. Template: {template}.",
+        f"{line} Template: {template}.",
         "",
         "| grid | cell cm | grid verts | tets | mesh verts | mesh faces | bones | views | extract ms | transfer ms | LBS ms | backward ms | **step ms** |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
@@ -207,29 +189,6 @@ def to_markdown(info: dict, rows: list[dict], template: str) -> str:
             f"{r['backward_ms']:.2f} | **{r['step_ms']:.2f}** |"
         )
     return "\n".join(lines) + "\n"
-
-
-def write_section(device: str, body: str, path: Path = PERF_MD) -> None:
-    """Replace (or append) the ``dmtet:<device>`` section of docs/PERFORMANCE.md, atomically."""
-    begin, end = f"<!-- dmtet:{device}:begin -->", f"<!-- dmtet:{device}:end -->"
-    text = path.read_text() if path.exists() else "# Performance\n"
-    header = "## DMTet geometry step (`benchmarks/dmtet.py`)"
-    if header not in text:
-        text = text.rstrip() + (
-            f"\n\n{header}\n\nOne step = marching tets (Warp) + skinning transfer (Warp BVH) + LBS of `views` poses + "
-            "backward to the SDF and displacement. Median of timed steps after warm-up, device-synchronised; "
-            "stage columns are medians of their own (CUDA events on the GPU). The marching tets read the output "
-            "size on the host once per step (the only host sync).\n"
-        )
-    block = f"{begin}\n{body}{end}"
-    if begin in text and end in text:
-        text = re.sub(re.escape(begin) + r".*?" + re.escape(end), lambda _: block, text, flags=re.S)
-    else:
-        text = text.rstrip() + f"\n\n### {device}\n\n{block}\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:
@@ -244,7 +203,7 @@ def main(argv=None) -> int:
     p.add_argument("--export-template", type=Path, default=None, help="save the template (+ poses) for another machine and exit")
     p.add_argument("--json", type=Path, default=None, help="also save the results as JSON")
     p.add_argument("--from-json", type=Path, default=None, help="render saved results instead of running")
-    p.add_argument("--write", action="store_true", help="update the section of docs/PERFORMANCE.md")
+    add_write_args(p)
     args = p.parse_args(argv)
 
     if args.from_json:
@@ -266,13 +225,14 @@ def main(argv=None) -> int:
         for g in grids:
             rows.append(bench_grid(g, tpl, device, iters, args.warmup))
             print(f"[dmtet bench] {g}: {rows[-1]['step_ms']:.2f} ms/step", file=sys.stderr)
-        info = machine_info(device)
+        info = {"device": device.type, "line": machine_line(device)}
     md = to_markdown(info, rows, template)
     print(md)
     if args.json:
         args.json.write_text(json.dumps({"info": info, "rows": rows, "template": template}, indent=1))
     if args.write:
-        write_section(info["device"], md)
+        write_section_blocks("dmtet", TITLE, INTRO, info["device"], md, args.perf_file)
+        print(f"[dmtet bench] wrote {args.perf_file}", file=sys.stderr)
     return 0
 
 

@@ -17,47 +17,32 @@ Times are medians over ``--iters`` runs after ``--warmup`` runs, wall clock with
 
     python benchmarks/guidance.py --device cpu
     python benchmarks/guidance.py --device cuda --cuda-graph --write      # docs/PERFORMANCE.md
+
+``--write`` replaces this device type's block of the "Guidance" section of docs/PERFORMANCE.md
+(``--perf-file`` names another file).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import os
-import platform
-import statistics
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from _common import add_write_args, machine_line, median_ms, write_section_blocks
+from havefun.guidance import relative_view
+from havefun.guidance.base import GraphedForward
 
-from havefun.guidance import relative_view  # noqa: E402
-from havefun.guidance.base import GraphedForward  # noqa: E402
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def _median_ms(fn, device, warmup: int, iters: int) -> tuple[float, float]:
-    for _ in range(warmup):
-        fn()
-    _sync(device)
-    ts = []
-    for _ in range(iters):
-        _sync(device)
-        t0 = time.perf_counter()
-        fn()
-        _sync(device)
-        ts.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(ts), min(ts)
+TITLE = "Guidance: one SDS step"
+INTRO = (
+    "`prior.sds(render, cond, ΔR)` + backward into the render (Zero123: VAE encoder at 256² forward + backward, "
+    "one UNet call of batch 2N with classifier-free guidance; own prior: one image-space call of batch 2N), and "
+    "the prior's forward alone (batch 2N, no grad), eager and replayed as a CUDA graph. Zero123-XL: randomly "
+    "initialised (architecture only; UNet2DConditionModel with SD 1.x's config and 8 input channels, the SD VAE, "
+    "CLIP ViT-L/14); own prior: its checkpoint or random weights of a preset's architecture. Parameters: of the "
+    "denoiser called per step. Median wall time, device synchronised."
+)
 
 
 # ------------------------------------------------------------------------------------------ priors
@@ -101,7 +86,7 @@ def time_prior(prior, name: str, n: int, device: torch.device, warmup: int, iter
     denoiser = prior.unet if hasattr(prior, "unet") else prior.net
     row = {"prior": name, "res": R, "n": n, "batch": 2 * n,
            "params": sum(p.numel() for p in denoiser.parameters()) / 1e6}
-    row["sds_ms"], row["sds_min_ms"] = _median_ms(sds_step, device, warmup, iters)
+    row["sds_ms"], row["sds_min_ms"] = median_ms(sds_step, device, warmup, iters)
     # the prior's forward alone: batch 2N, no grad
     if hasattr(prior, "unet"):
         zc = prior.latent_size
@@ -115,59 +100,22 @@ def time_prior(prior, name: str, n: int, device: torch.device, warmup: int, iter
         ref_in = torch.randn(2 * n, 3, R, R, device=device)
         args, fwd = (x_in, t_in, ref_in, torch.randn(2 * n, 4, device=device), torch.ones(2 * n, device=device)), prior._forward
     with torch.no_grad():
-        row["fwd_ms"], _ = _median_ms(lambda: fwd(*args), device, warmup, iters)
+        row["fwd_ms"], _ = median_ms(lambda: fwd(*args), device, warmup, iters)
         if graph and device.type == "cuda":
             gf = GraphedForward(fwd)
-            row["graph_ms"], _ = _median_ms(lambda: gf(*args), device, max(warmup, 1), iters)
+            row["graph_ms"], _ = median_ms(lambda: gf(*args), device, max(warmup, 1), iters)
     return row
 
 
 # ------------------------------------------------------------------------------------------ report
-def machine_info(device: torch.device) -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                                check=True).stdout.strip()
-    except Exception:
-        commit = "unknown"
-    try:
-        import diffusers
-
-        dver = diffusers.__version__
-    except ImportError:
-        dver = "not installed"
-    info = {"cpu": f"{cpu} ({os.cpu_count()} cores)", "torch": torch.__version__, "diffusers": dver,
-            "commit": commit or "unknown", "date": _dt.date.today().isoformat(), "threads": torch.get_num_threads()}
-    if device.type == "cuda":
-        info["gpu"] = torch.cuda.get_device_name(device)
-    return info
-
-
-def markdown(rows: list[dict], info: dict, device: torch.device, precision: str) -> str:
-    machine = info.get("gpu", info["cpu"])
+def markdown(rows: list[dict], device: torch.device, precision: str) -> str:
+    """This device's block: precision, the machine line and the table."""
     lines = [
-        f"## Guidance: one SDS step ({device.type})",
-        "",
-        f"`benchmarks/guidance.py --device {device.type}`: `prior.sds(render, cond, ΔR)` + backward into the "
-        "render (Zero123: VAE encoder at 256² forward + backward, one UNet call of batch 2N with classifier-free "
-        "guidance; own prior: one image-space call of batch 2N), and the prior's forward alone (batch 2N, no grad), "
-        "eager and replayed as a CUDA graph. Zero123-XL: randomly initialised (architecture only; UNet2DConditionModel "
-        "with SD 1.x's config and 8 input channels, the SD VAE, CLIP ViT-L/14); own prior: its checkpoint or random "
-        "weights of a preset's architecture. Parameters: of the denoiser called per step. Median wall time, "
-        f"device synchronised. Precision: {precision}."
+        f"Precision: {precision}."
         + (" The Zero123-XL rows on the CPU are a single run without warm-up (`--xl-on-cpu`)."
            if device.type == "cpu" and any("XL" in r["prior"] for r in rows) else ""),
         "",
-        f"Machine: {machine}" + (f"; host CPU {info['cpu']}" if "gpu" in info else "")
-        + f". torch {info['torch']}, diffusers {info['diffusers']}, commit {info['commit']}, {info['date']}."
-        + (f" torch intra-op threads: {info['threads']}." if device.type == "cpu" else ""),
+        machine_line(device, packages=("diffusers",)),
         "",
         "| prior | parameters | image | references N | prior batch | SDS step fwd + bwd (ms) | fastest (ms) | prior forward (ms) | as CUDA graph (ms) |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -177,25 +125,6 @@ def markdown(rows: list[dict], info: dict, device: torch.device, precision: str)
         lines.append(f"| {r['prior']} | {r['params']:.1f}M | {r['res']}² | {r['n']} | {r['batch']} | {r['sds_ms']:.2f} "
                      f"| {r['sds_min_ms']:.2f} | {r['fwd_ms']:.2f} | {graph} |")
     return "\n".join(lines) + "\n"
-
-
-def write_section(path: Path, section: str) -> None:
-    """Replace the ``## ...`` section with the same title in ``path`` (or append it), atomically."""
-    title = section.splitlines()[0]
-    text = path.read_text() if path.exists() else "# Performance\n"
-    lines = text.splitlines(keepends=True)
-    start = next((k for k, ln in enumerate(lines) if ln.rstrip("\n") == title), None)
-    if start is None:
-        new = text.rstrip("\n") + "\n\n" + section
-    else:
-        end = next((k for k in range(start + 1, len(lines)) if lines[k].startswith("## ")), len(lines))
-        new = "".join(lines[:start]) + section + ("\n" + "".join(lines[end:]) if end < len(lines) else "")
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        tmp.write_text(new)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def main(argv=None) -> None:
@@ -213,7 +142,7 @@ def main(argv=None) -> None:
     ap.add_argument("--precision", choices=["auto", "fp32", "fp16", "bf16"], default="auto",
                     help="auto: fp16 on CUDA, fp32 on CPU")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads on CPU")
-    ap.add_argument("--write", action="store_true", help="write the table into docs/PERFORMANCE.md")
+    add_write_args(ap)
     a = ap.parse_args(argv)
     device = torch.device(a.device)
     if a.threads:
@@ -236,11 +165,11 @@ def main(argv=None) -> None:
             rows.append(time_prior(prior, name, n, device, wu, it, a.cuda_graph))
             print(rows[-1], file=sys.stderr)
         del prior
-    section = markdown(rows, machine_info(device), device, precision)
-    print(section)
+    text = markdown(rows, device, precision)
+    print(text)
     if a.write:
-        write_section(ROOT / "docs" / "PERFORMANCE.md", section)
-        print(f"wrote {ROOT / 'docs' / 'PERFORMANCE.md'}")
+        write_section_blocks("guidance", TITLE, INTRO, device, text, a.perf_file)
+        print(f"wrote {a.perf_file}")
 
 
 if __name__ == "__main__":

@@ -12,61 +12,31 @@ included); the last column also computes the gradient w.r.t. the points.
 
     python benchmarks/hashgrid.py --device cpu
     python benchmarks/hashgrid.py --device cuda --write     # updates docs/PERFORMANCE.md
+
+``--write`` replaces this device type's block of the "Hash-grid" section of docs/PERFORMANCE.md
+(``--perf-file`` names another file).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import re
-import statistics
-import subprocess
 import sys
-import time
-from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import add_write_args, machine_line, median_ms, write_section_blocks
+from havefun.texture import dense_levels, hash_encode, level_resolutions
 
-from havefun.io.atomic import atomic_path  # noqa: E402
-from havefun.texture import dense_levels, hash_encode, level_resolutions  # noqa: E402
-
-PERF_MD = ROOT / "docs" / "PERFORMANCE.md"
-SECTION_TITLE = "## Hash-grid encoding (`benchmarks/hashgrid.py`)"
-SECTION_INTRO = (
+TITLE = "Hash-grid encoding"
+INTRO = (
     "`havefun.texture.hash_encode` (Warp kernels) at the texture field's configuration, for N = 65,536 and "
     "262,144 points (the pixels of a 256² and a 512² render). Points are uniform in the unit cube, the worst "
     "case for caches (a render's pixels are spatially coherent). Median of timed runs after warm-up, the "
     "device synchronised around each run. *backward (table)* is timed on its own (after an untimed forward): "
     "the table gradient only, what training needs, the zero-filled gradient table included; the last "
     "column also computes the gradient w.r.t. the points. Each column is its own median, so the columns "
-    "need not add up exactly."
+    "need not add up exactly. Warp's CPU backend runs one thread."
 )
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def _median_ms(fn, device, warmup: int, repeats: int, setup=None) -> float:
-    """Median wall time of ``fn(setup())`` in ms; ``setup`` (untimed) runs before each call."""
-    for _ in range(warmup):
-        fn(setup() if setup else None)
-    _sync(device)
-    times = []
-    for _ in range(repeats):
-        arg = setup() if setup else None
-        _sync(device)
-        t0 = time.perf_counter()
-        fn(arg)
-        _sync(device)
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
 
 
 def bench(
@@ -80,15 +50,15 @@ def bench(
     x_req = x.clone().requires_grad_(True)
     cot = torch.randn(n, n_levels * n_feat, generator=g).to(device)
 
-    def fwd(_):
+    def fwd():
         with torch.no_grad():
             hash_encode(x, table, res, backend=backend, check_nan=check_nan)
 
-    def fwd_bwd(_):
+    def fwd_bwd():
         out = hash_encode(x, table, res, backend=backend, check_nan=check_nan)
         torch.autograd.grad(out, (table,), cot)
 
-    def fwd_bwd_x(_):
+    def fwd_bwd_x():
         out = hash_encode(x_req, table, res, backend=backend, check_nan=check_nan)
         torch.autograd.grad(out, (x_req, table), cot)
 
@@ -98,59 +68,18 @@ def bench(
     def make_out():
         return hash_encode(x, table, res, backend=backend, check_nan=check_nan)
 
-    t_fwd = _median_ms(fwd, device, warmup, repeats)
-    t_bwd = _median_ms(bwd, device, warmup, repeats, setup=make_out)
-    t_fb = _median_ms(fwd_bwd, device, warmup, repeats)
-    t_fbx = _median_ms(fwd_bwd_x, device, warmup, repeats)
+    t_fwd, _ = median_ms(fwd, device, warmup, repeats)
+    t_bwd, _ = median_ms(bwd, device, warmup, repeats, setup=make_out)
+    t_fb, _ = median_ms(fwd_bwd, device, warmup, repeats)
+    t_fbx, _ = median_ms(fwd_bwd_x, device, warmup, repeats)
     return dict(n=n, backend=backend, fwd=t_fwd, bwd=t_bwd, fwd_bwd=t_fb, fwd_bwd_x=t_fbx)
-
-
-def _git_commit() -> str:
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "havefun/texture", "benchmarks/hashgrid.py"],
-            cwd=ROOT, capture_output=True, text=True, check=True,
-        ).stdout.strip()
-        return commit + (" (+ uncommitted changes)" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (no commit)"
-
-
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def machine_line(device: torch.device) -> str:
-    import warp
-
-    if device.type == "cuda":
-        hw = f"{torch.cuda.get_device_name(device)} (CUDA {torch.version.cuda})"
-    else:
-        hw = f"{_cpu_name()}, {os.cpu_count()} logical cores (Warp's CPU backend runs one thread)"
-        if hasattr(os, "getloadavg"):
-            hw += f", load average {os.getloadavg()[0]:.1f} at the end of the run"
-    return (
-        f"{hw}; Python {platform.python_version()}, torch {torch.__version__}, warp {warp.__version__}; "
-        f"commit {_git_commit()}; {datetime.date.today().isoformat()}"
-    )
 
 
 def markdown(rows, device, n_levels, log2_t, n_feat, check_nan: bool = True) -> str:
     res = level_resolutions(n_levels, 16, 2048)
     n_dense = sum(dense_levels(res, 2**log2_t))
     lines = [
-        f"### {device.type.upper()}",
-        "",
-        f"{machine_line(device)}.",
+        machine_line(device, load=True),
         f"{n_levels} levels (16 to 2048, {n_dense} dense), T = 2^{log2_t}, F = {n_feat}, "
         "points uniform in the unit cube, "
         f"NaN check {'on' if check_nan else 'off'}; median ms.",
@@ -166,32 +95,6 @@ def markdown(rows, device, n_levels, log2_t, n_feat, check_nan: bool = True) -> 
     return "\n".join(lines) + "\n"
 
 
-def _upsert(doc: str, key: str, text: str) -> str:
-    """Replace the block ``<!-- hashgrid:KEY:begin --> ... end -->`` in the section, or append it to the section."""
-    begin, end = f"<!-- hashgrid:{key}:begin -->", f"<!-- hashgrid:{key}:end -->"
-    block = f"{begin}\n{text.rstrip()}\n{end}\n"
-    if begin in doc and end in doc:
-        return re.sub(re.escape(begin) + r".*?" + re.escape(end) + r"\n?", lambda _: block, doc, flags=re.S)
-    if SECTION_TITLE not in doc:
-        doc = doc.rstrip("\n") + f"\n\n{SECTION_TITLE}\n"
-    head, _, tail = doc.partition(SECTION_TITLE)
-    nxt = re.search(r"^## ", tail, flags=re.M)
-    body, rest = (tail[: nxt.start()], tail[nxt.start():]) if nxt else (tail, "")
-    return head + SECTION_TITLE + body.rstrip("\n") + "\n\n" + block + ("\n" + rest if rest else "")
-
-
-def write_section(text: str, device: torch.device, path: Path = PERF_MD) -> None:
-    """Update this benchmark's section of ``docs/PERFORMANCE.md`` (its intro and the ``device`` block), atomically.
-
-    Other sections and the other device's block are left as they are.
-    """
-    doc = path.read_text() if path.exists() else "# Performance\n\nFigures written by the scripts in `benchmarks/`.\n"
-    doc = _upsert(doc, "intro", SECTION_INTRO)
-    doc = _upsert(doc, device.type, text)
-    with atomic_path(path) as tmp:
-        tmp.write_text(doc)
-
-
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
@@ -203,9 +106,7 @@ def main(argv=None) -> None:
     p.add_argument("--warmup", type=int, default=None, help="untimed runs (default 2 on CPU, 10 on CUDA)")
     p.add_argument("--repeats", type=int, default=None, help="timed runs (default 7 on CPU, 50 on CUDA)")
     p.add_argument("--no-check-nan", action="store_true", help="pass check_nan=False (no device sync on CUDA)")
-    p.add_argument(
-        "--write", action="store_true", help=f"update this benchmark's section of {PERF_MD.relative_to(ROOT)}"
-    )
+    add_write_args(p)
     a = p.parse_args(argv)
     if a.device == "cuda" and not torch.cuda.is_available():
         p.error("--device cuda: no CUDA device available")
@@ -223,8 +124,8 @@ def main(argv=None) -> None:
     text = markdown(rows, device, a.levels, a.log2_t, a.features, not a.no_check_nan)
     print(text)
     if a.write:
-        write_section(text, device)
-        print(f"wrote {PERF_MD}", file=sys.stderr)
+        write_section_blocks("hashgrid", TITLE, INTRO, device, text, a.perf_file)
+        print(f"wrote {a.perf_file}", file=sys.stderr)
 
 
 if __name__ == "__main__":

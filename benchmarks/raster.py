@@ -10,32 +10,30 @@ synchronised before and after each run (so host overhead is included).
     python benchmarks/raster.py --device cpu                      # print a Markdown table
     python benchmarks/raster.py --device cuda --write             # and write docs/PERFORMANCE.md
 
-``--write`` replaces the section of this device type in ``docs/PERFORMANCE.md`` (or appends it).
+``--write`` replaces this device type's block of the "Rasterizer" section of docs/PERFORMANCE.md
+(``--perf-file`` names another file).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import math
 import os
-import platform
-import statistics
-import subprocess
 import sys
-import time
 import warnings
-from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from havefun.render.rasterize import antialias, interpolate, rasterize  # noqa: E402
+from _common import add_write_args, machine_line, median_ms, write_section_blocks
+from havefun.render.rasterize import antialias, interpolate, rasterize
 
 ANNY_VERTS, ANNY_FACES = 13718, 27420
+TITLE = "Rasterizer"
+INTRO = (
+    "Rasterize + interpolate (3-channel vertex colour) + antialias, loss = mean of the antialiased colour, "
+    "backward to pos_clip and the colours; median wall time per step with the device synchronised (host "
+    "overhead included)."
+)
 
 
 # ------------------------------------------------------------------------------------------ meshes
@@ -133,11 +131,6 @@ def orbit_clip(verts: torch.Tensor, n_views: int, width: int, height: int, fov_d
 
 
 # ------------------------------------------------------------------------------------------ timing
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def time_case(verts, faces, res: int, batch: int, device: torch.device, warmup: int, iters: int) -> dict:
     pos0 = orbit_clip(verts, batch, res, res).to(device)
     tri = faces.to(device)
@@ -155,69 +148,19 @@ def time_case(verts, faces, res: int, batch: int, device: torch.device, warmup: 
             loss.backward()
         return rast
 
-    def bench(backward: bool) -> tuple[float, float]:
-        times = []
-        for k in range(warmup + iters):
-            _sync(device)
-            t0 = time.perf_counter()
-            step(backward)
-            _sync(device)
-            if k >= warmup:
-                times.append(time.perf_counter() - t0)
-        return 1e3 * statistics.median(times), 1e3 * min(times)
-
     with torch.no_grad():
         rast = step(False)
     coverage = float((rast[..., 3] > 0).float().mean())
-    fwd, _ = bench(False)
-    fwd_bwd, fwd_bwd_min = bench(True)
+    fwd, _ = median_ms(lambda: step(False), device, warmup, iters)
+    fwd_bwd, fwd_bwd_min = median_ms(lambda: step(True), device, warmup, iters)
     return {"fwd_ms": fwd, "fwd_bwd_ms": fwd_bwd, "fwd_bwd_min_ms": fwd_bwd_min, "coverage": coverage}
 
 
 # ------------------------------------------------------------------------------------------ report
-def machine_info(device: torch.device) -> dict:
-    import warp
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except Exception:
-        commit = "unknown"
-    info = {
-        "cpu": f"{cpu} ({os.cpu_count()} cores)",
-        "torch": torch.__version__,
-        "warp": warp.__version__,
-        "commit": commit or "unknown",
-        "date": _dt.date.today().isoformat(),
-        "threads": torch.get_num_threads(),
-    }
-    if device.type == "cuda":
-        info["gpu"] = torch.cuda.get_device_name(device)
-    return info
-
-
-def markdown(rows: list[dict], info: dict, device: torch.device) -> str:
-    title = f"## Rasterizer ({device.type})"
-    machine = info.get("gpu", info["cpu"])
+def markdown(rows: list[dict], device: torch.device) -> str:
+    """This device's block: the machine line and the table."""
     lines = [
-        title,
-        "",
-        f"`benchmarks/raster.py --device {device.type}`: rasterize + interpolate (3-channel vertex colour) + "
-        "antialias, loss = mean of the antialiased colour, backward to pos_clip and the colours; median wall "
-        "time per step with the device synchronised (host overhead included).",
-        "",
-        f"Machine: {machine}" + (f"; host CPU {info['cpu']}" if "gpu" in info else "")
-        + f". torch {info['torch']}, warp {info['warp']}, commit {info['commit']}, {info['date']}."
-        + (f" torch intra-op threads: {info['threads']}." if device.type == "cpu" else ""),
+        machine_line(device),
         "",
         "| mesh | triangles | resolution | views | coverage | forward (ms) | forward + backward (ms) | fwd + bwd, fastest (ms) |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -230,25 +173,6 @@ def markdown(rows: list[dict], info: dict, device: torch.device) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(path: Path, section: str) -> None:
-    """Replace the ``## ...`` section with the same title in ``path`` (or append it), atomically."""
-    title = section.splitlines()[0]
-    text = path.read_text() if path.exists() else "# Performance\n"
-    lines = text.splitlines(keepends=True)
-    start = next((k for k, ln in enumerate(lines) if ln.rstrip("\n") == title), None)
-    if start is None:
-        new = text.rstrip("\n") + "\n\n" + section
-    else:
-        end = next((k for k in range(start + 1, len(lines)) if lines[k].startswith("## ")), len(lines))
-        new = "".join(lines[:start]) + section + ("\n" + "".join(lines[end:]) if end < len(lines) else "")
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        tmp.write_text(new)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
@@ -258,12 +182,12 @@ def main(argv=None) -> None:
     ap.add_argument("--big-tris", type=int, default=500_000, help="triangles of the big sphere (0: skip)")
     ap.add_argument("--warmup", type=int, default=None, help="default 3 (cpu) / 10 (cuda)")
     ap.add_argument("--iters", type=int, default=None, help="default 10 (cpu) / 50 (cuda)")
-    ap.add_argument("--write", action="store_true", help="write the table into docs/PERFORMANCE.md")
     ap.add_argument("--mesh-file", default=None, help="load the body mesh from this file (see --export-mesh)")
     ap.add_argument("--export-mesh", default=None, help="save the body mesh to this file and exit")
     ap.add_argument("--torch-threads", type=int, default=1,
                     help="torch intra-op threads on the CPU (default 1: Warp's CPU backend is single-threaded, "
                          "and a second torch thread stalls on a busy machine)")
+    add_write_args(ap)
     args = ap.parse_args(argv)
     if args.export_mesh:
         v, f, _ = anny_body()
@@ -299,13 +223,12 @@ def main(argv=None) -> None:
                 f"fwd+bwd {r['fwd_bwd_ms']:8.2f} ms (coverage {100 * r['coverage']:.0f}%)",
                 flush=True,
             )
-    info = machine_info(device)
-    section = markdown(rows, info, device)
+    text = markdown(rows, device)
     print()
-    print(section)
+    print(text)
     if args.write:
-        write_section(ROOT / "docs" / "PERFORMANCE.md", section)
-        print(f"wrote {ROOT / 'docs' / 'PERFORMANCE.md'}")
+        write_section_blocks("raster", TITLE, INTRO, device, text, args.perf_file)
+        print(f"wrote {args.perf_file}")
 
 
 if __name__ == "__main__":

@@ -7,47 +7,27 @@ Generates (or reuses) one FS-Anny subject at the preset's resolution, runs the r
 for ``--iterations`` steps and reports the median time per iteration after a warm-up, the time to
 first iteration (set-up: model, grid, SDF initialisation), and the total for the preset's full
 schedule (measured when ``--iterations`` equals it, otherwise extrapolated and marked so).
-``--write`` updates the "Reconstruction" section of docs/PERFORMANCE.md.
+``--write`` replaces this device type's block of the "Reconstruction" section of
+docs/PERFORMANCE.md (``--perf-file`` names another file).
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import ROOT, add_write_args, machine_line, sync, write_section_blocks
 
-
-def machine(device: str) -> str:
-    if device.startswith("cuda"):
-        return f"{torch.cuda.get_device_name(0)}"
-    cpu = platform.processor() or "cpu"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-
-    return f"{cpu} ({os.cpu_count()} cores)"
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip() or "unknown"
-    except OSError:
-        return "unknown"
+TITLE = "Reconstruction"
+INTRO = (
+    "One subject, the whole reconstruction app: time per iteration (median after warm-up, synchronised, all "
+    "losses and the optimiser step included) and the total for the preset's schedule."
+)
 
 
 def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_root: Path) -> dict:
@@ -79,8 +59,7 @@ def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_r
 
     def timed_step(self, *a, **k):
         out = real_step(self, *a, **k)
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
+        sync(device)
         stamps.append(time.perf_counter())
         return out
 
@@ -97,43 +76,22 @@ def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_r
     setup = stamps[0] - t0 - med if stamps else float("nan")
     measured = iterations == full_iters
     total = (t_end - t0) if measured else setup + med * full_iters
-    return dict(preset=preset, kind=kind, device=device, machine=machine(device), res=res, shots=shots, iterations=iterations,
-                full_iterations=full_iters, per_it_ms=med * 1e3, setup_s=setup, total_s=total, measured=measured,
-                torch=torch.__version__)
+    return dict(preset=preset, kind=kind, device=device, res=res, shots=shots, iterations=iterations,
+                full_iterations=full_iters, per_it_ms=med * 1e3, setup_s=setup, total_s=total, measured=measured)
 
 
-def write_section(rows: list[dict]) -> None:
-    import warp
-
-    path = ROOT / "docs" / "PERFORMANCE.md"
-    text = path.read_text() if path.exists() else "# Performance\n"
-    for dev in sorted({r["device"].split(":")[0] for r in rows}):
-        begin, end = f"<!-- reconstruct:{dev}:begin -->", f"<!-- reconstruct:{dev}:end -->"
-        rs = [r for r in rows if r["device"].split(":")[0] == dev]
-        import os
-
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        lines = [begin, f"Device **{dev}**: {rs[0]['machine']}; torch {rs[0]['torch']} ({torch.get_num_threads()} intra-op threads), warp {warp.config.version}; "
-                        f"commit `{commit()}`, {time.strftime('%Y-%m-%d')}; host load average {load:.1f} at the end of the run.", "",
-                 "| preset | kind | image | shots | ms / iteration | set-up s | iterations | total | |", "|---|---|---:|---:|---:|---:|---:|---:|---|"]
-        for r in rs:
-            tot = f"{r['total_s'] / 60:.1f} min" if r["total_s"] > 120 else f"{r['total_s']:.1f} s"
-            how = "measured" if r["measured"] else "extrapolated from {} iterations".format(r["iterations"])
-            lines.append(f"| {r['preset']} | {r['kind']} | {r['res']}² | {r['shots']} | {r['per_it_ms']:.1f} | {r['setup_s']:.1f} | {r['full_iterations']} | {tot} | {how} |")
-        lines.append(end)
-        block = "\n".join(lines)
-        if begin in text:
-            a, b = text.index(begin), text.index(end) + len(end)
-            text = text[:a] + block + text[b:]
-        else:
-            if "## Reconstruction" not in text:
-                text += ("\n## Reconstruction (`benchmarks/reconstruct.py`)\n\nOne subject, the whole reconstruction app: time per iteration "
-                         "(median after warm-up, synchronised, all losses and the optimiser step included) and the total for the preset's schedule.\n")
-            text += "\n" + block + "\n"
-    path.write_text(text)
+def markdown(rows: list[dict], device: torch.device) -> str:
+    """This device's block: the machine line (with the host load average) and the table."""
+    lines = [machine_line(device, load=True), "",
+             "| preset | kind | image | shots | ms / iteration | set-up s | iterations | total | |", "|---|---|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        tot = f"{r['total_s'] / 60:.1f} min" if r["total_s"] > 120 else f"{r['total_s']:.1f} s"
+        how = "measured" if r["measured"] else "extrapolated from {} iterations".format(r["iterations"])
+        lines.append(f"| {r['preset']} | {r['kind']} | {r['res']}² | {r['shots']} | {r['per_it_ms']:.1f} | {r['setup_s']:.1f} | {r['full_iterations']} | {tot} | {how} |")
+    return "\n".join(lines) + "\n"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", default="default")
     p.add_argument("--kind", default="body", choices=["body", "hand", "both"])
@@ -141,16 +99,20 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=40)
     p.add_argument("--shots", type=int, default=4)
     p.add_argument("--data", default=None, help="folder for the generated subject (default: a temp folder)")
-    p.add_argument("--write", action="store_true")
-    a = p.parse_args()
+    add_write_args(p)
+    a = p.parse_args(argv)
     kinds = ["body", "hand"] if a.kind == "both" else [a.kind]
     root = Path(a.data) if a.data else Path(tempfile.mkdtemp(prefix="havefun-bench-"))
     rows = [run(a.preset, k, a.device, a.iterations, a.shots, root) for k in kinds]
     for r in rows:
         print(f"{r['preset']:8s} {r['kind']:5s} {r['device']:5s} {r['res']}px  {r['per_it_ms']:.1f} ms/it  setup {r['setup_s']:.1f} s  "
               f"total {r['total_s']:.1f} s ({'measured' if r['measured'] else 'extrapolated'})")
+    device = torch.device(a.device)
+    text = markdown(rows, device)
+    print("\n" + text)
     if a.write:
-        write_section(rows)
+        write_section_blocks("reconstruct", TITLE, INTRO, device, text, a.perf_file)
+        print(f"wrote {a.perf_file}")
 
 
 if __name__ == "__main__":
