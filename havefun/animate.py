@@ -364,6 +364,9 @@ def animate(cfg: AnimateConfig) -> dict:
 
 
 def main() -> None:
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     import hydra
     from omegaconf import OmegaConf
 

@@ -391,6 +391,9 @@ def _hydra_main():
 
 
 def main() -> None:
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     _hydra_main()()
 
 

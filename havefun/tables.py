@@ -286,6 +286,9 @@ _register()
 
 
 def main() -> None:
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     import hydra
     from omegaconf import OmegaConf
 

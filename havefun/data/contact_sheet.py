@@ -65,6 +65,9 @@ def contact_sheet(subject_dir, out_path, tile: int = 128, eval_per_row: int = 8)
 
 
 def main(argv=None) -> int:
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     p = argparse.ArgumentParser(prog="python -m havefun.data.contact_sheet", description=__doc__.split("\n\n")[0])
     p.add_argument("subject")
     p.add_argument("out")

@@ -623,6 +623,9 @@ def evaluate_prior(checkpoint, *, n_identities: int = 4, start_index: Optional[i
 
 # ------------------------------------------------------------------------------------------ CLI
 def main(argv=None) -> int:
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     p = argparse.ArgumentParser(prog="python -m havefun.guidance.train_prior", description=__doc__.split("\n\n")[0])
     p.add_argument("--kind", choices=["body", "hand"], required=True)
     p.add_argument("--out", required=True, help="checkpoint path (.pt)")
