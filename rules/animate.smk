@@ -26,6 +26,10 @@ rule animate_avatar:
         out_dir=lambda w, output: os.path.dirname(output.summary),
         device=config.get("device", "auto"),
         overrides=lambda w: " ".join(f"'{o}'" for o in config.get("animate_overrides", [])),
+    resources:
+        gpu=stage_gpus("animate"),
+        mem_mb=stage_mem_mb("animate"),
+        runtime=stage_runtime("animate"),
     threads: 1
     conda:
         "../environment.yml"

@@ -1,5 +1,9 @@
 # FS-Anny benchmark subjects (havefun.generate): 8 training images, 24 evaluation views.
 
+# seconds of work: on a cluster they run where Snakemake runs, not as scheduler jobs
+localrules:
+    contact_sheet,
+
 
 rule generate_subject:
     output:
@@ -13,6 +17,9 @@ rule generate_subject:
         index=lambda w: subject_index(w.subject),
         split=lambda w: w.subject.split("_")[1],
         b=config["benchmark"],
+    resources:
+        mem_mb=stage_mem_mb("generate"),
+        runtime=stage_runtime("generate"),
     threads: 1
     conda:
         "../environment.yml"
@@ -30,6 +37,9 @@ rule contact_sheet:
         report("results/benchmark/{subject}.sheet.png", caption="../workflow/report/contact_sheet.rst", category="Benchmark"),
     log:
         "results/logs/contact_sheet/{subject}.log",
+    resources:
+        mem_mb=stage_mem_mb("light"),
+        runtime=stage_runtime("light"),
     threads: 1
     conda:
         "../environment.yml"

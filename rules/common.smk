@@ -129,3 +129,71 @@ def animate_targets():
                 d = f"results/animate/{subj}/havefun/{shots}shot/base"
                 out += [f"{d}/contact_sheet.png", f"{d}/avatar.glb", f"{d}/avatar.html", f"{d}/animate.json"]
     return out
+
+
+# ------------------------------------------------------------------------------------ job resources
+# What each stage asks of a scheduler. Locally, `--resources gpu=1 mem_mb=...` caps what runs at once;
+# on SLURM (workflow/profiles/slurm) the executor turns them into `--mem`, `-t` and `--gpus`, and the
+# profile's partitions.yaml sends GPU jobs to a GPU partition. mem_mb and runtime (minutes) double on
+# each retry (`--retries`), so a job killed for its memory or time limit asks for more the next time.
+# Figures: the peaks that `benchmark:` measured on the 2-core development machine (docs/CLUSTER.md)
+# with headroom for the test and default presets; the paper preset's are estimates (no GPU run of the
+# whole workflow yet): tune them with --set-resources or the profile's set-resources.
+STAGE_RESOURCES = {
+    # preset -> stage -> (mem_mb, runtime_min)
+    "test": {
+        "generate": (1500, 10),
+        "light": (1000, 10),
+        "prior": (1500, 10),
+        "reconstruct": (1500, 10),
+        "evaluate": (1500, 10),
+        "animate": (1500, 10),
+    },
+    "default": {
+        "generate": (1500, 10),
+        "light": (1000, 10),
+        "prior": (4000, 60),
+        "reconstruct": (2000, 30),
+        "evaluate": (1500, 10),
+        "animate": (2000, 20),
+    },
+    "paper": {
+        "generate": (8000, 120),
+        "light": (2000, 30),
+        "prior": (64000, 720),
+        "reconstruct": (32000, 480),
+        "evaluate": (16000, 60),
+        "animate": (16000, 60),
+    },
+}
+
+# stages that run the device of config["device"]; train_prior's GPU preset always uses CUDA
+DEVICE_STAGES = ("reconstruct", "evaluate", "animate")
+
+
+def uses_gpu(stage):
+    """Whether a job of ``stage`` runs on a GPU under this config: the device stages when ``device``
+    is cuda[:N] (or auto with the paper preset), the prior when the preset is paper."""
+    if stage == "prior":
+        return config["preset"] == "paper"
+    if stage not in DEVICE_STAGES:
+        return False
+    device = str(config.get("device", "auto"))
+    return device.startswith("cuda") or (device == "auto" and config["preset"] == "paper")
+
+
+def stage_gpus(stage):
+    """The ``gpu`` resource of a job of ``stage``: 1 on a GPU, else 0 (SLURM: no --gpus)."""
+    return 1 if uses_gpu(stage) else 0
+
+
+def stage_mem_mb(stage):
+    """``mem_mb`` of a job of ``stage`` (a function of the attempt: doubles on each retry)."""
+    mem = STAGE_RESOURCES[config["preset"]][stage][0]
+    return lambda wildcards, attempt: mem * attempt
+
+
+def stage_runtime(stage):
+    """``runtime`` in minutes of a job of ``stage`` (doubles on each retry)."""
+    minutes = STAGE_RESOURCES[config["preset"]][stage][1]
+    return lambda wildcards, attempt: minutes * attempt

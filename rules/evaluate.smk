@@ -21,6 +21,10 @@ rule evaluate:
         run_dir=lambda w, input: os.path.dirname(input.avatar),
         out_dir=lambda w, output: os.path.dirname(output.metrics),
         device=config.get("device", "auto"),
+    resources:
+        gpu=stage_gpus("evaluate"),
+        mem_mb=stage_mem_mb("evaluate"),
+        runtime=stage_runtime("evaluate"),
     threads: 1
     conda:
         "../environment.yml"

@@ -11,7 +11,11 @@ rule train_prior:
     params:
         preset="gpu" if config["preset"] == "paper" else ("test" if config["preset"] == "test" else "cpu"),
     resources:
-        gpu=1 if config["preset"] == "paper" else 0,
+        gpu=stage_gpus("prior"),
+        # the GPU preset renders its training data with 8 worker processes
+        cpus_per_task=8 if uses_gpu("prior") else 1,
+        mem_mb=stage_mem_mb("prior"),
+        runtime=stage_runtime("prior"),
     threads: 1
     conda:
         "../environment.yml"

@@ -22,7 +22,9 @@ rule reconstruct:
         out_dir=lambda w, output: os.path.dirname(output.avatar),
         overrides=reconstruct_overrides,
     resources:
-        gpu=1 if config["preset"] == "paper" else 0,
+        gpu=stage_gpus("reconstruct"),
+        mem_mb=stage_mem_mb("reconstruct"),
+        runtime=stage_runtime("reconstruct"),
     threads: 1
     conda:
         "../environment.yml"

@@ -1,5 +1,11 @@
 # The paper's tables (havefun.tables), Markdown + CSV, and the per-stage cost table.
 
+# seconds of work: on a cluster they run where Snakemake runs, not as scheduler jobs
+localrules:
+    table,
+    stage_costs,
+    results_page,
+
 
 rule table:
     input:
@@ -13,6 +19,9 @@ rule table:
         "results/logs/table/{table}.log",
     params:
         inputs=lambda w, input: ",".join(input),
+    resources:
+        mem_mb=stage_mem_mb("light"),
+        runtime=stage_runtime("light"),
     threads: 1
     conda:
         "../environment.yml"
@@ -27,6 +36,9 @@ rule stage_costs:
         md=report("results/tables/stage_costs.md", caption="../workflow/report/stage_costs.rst", category="Tables"),
     log:
         "results/logs/stage_costs.log",
+    resources:
+        mem_mb=stage_mem_mb("light"),
+        runtime=stage_runtime("light"),
     threads: 1
     conda:
         "../environment.yml"
@@ -43,6 +55,9 @@ rule results_page:
         "results/logs/results_page.log",
     params:
         inputs=lambda w, input: ",".join(input),
+    resources:
+        mem_mb=stage_mem_mb("light"),
+        runtime=stage_runtime("light"),
     threads: 1
     conda:
         "../environment.yml"

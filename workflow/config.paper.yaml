@@ -1,5 +1,7 @@
 # The paper-sized benchmark on a GPU machine:
 #   snakemake --cores 4 --resources gpu=1 --configfile workflow/config.paper.yaml
+# or on a SLURM cluster (docs/CLUSTER.md):
+#   snakemake --workflow-profile workflow/profiles/slurm --configfile workflow/config.paper.yaml
 # 20 FS-Anny-Body and 100 FS-Anny-Hand identities at 512², the paper's schedules (body 17,000
 # iterations, hand 2,000), the own view-conditioned prior for the SDS ablations, every table.
 preset: paper
