@@ -1,5 +1,5 @@
 # Conda environment for HaveFun. Kept in sync with pyproject.toml (the pip section installs the
-# package itself with its pinned-compatible dependencies and the test extra).
+# package itself with its pinned-compatible dependencies and the test extra, which includes the cluster extra).
 name: havefun
 channels:
   - conda-forge
@@ -28,4 +28,6 @@ dependencies:
       - "scikit-image>=0.22"
       - "diffusers>=0.30"
       - "transformers>=4.40"
+      - "snakemake-executor-plugin-slurm>=2.8,<3"
+      - "hydra-submitit-launcher>=1.2,<1.3"
       - "-e ."
