@@ -1,9 +1,68 @@
-"""Test-session settings: torch on one intra-op thread.
+"""Test-session settings and shared fixtures.
 
-The tested ops are small and Warp's CPU kernels are single-threaded; on a shared 2-core machine a
-second torch thread stalls at OpenMP barriers and made the suite several times slower.
+Torch runs on one intra-op thread: the tested ops are small and Warp's CPU kernels are
+single-threaded; on a shared 2-core machine a second torch thread stalls at OpenMP barriers and made
+the suite several times slower.
+
+``tiny_workflow``: the Snakemake workflow on the tiny test config (``.test/config.yaml``), run
+locally once per session; tests/test_workflow.py checks it and tests/cluster/ compares the SLURM
+runs against it. ``snakemake_tiny`` runs more invocations of that workflow.
 """
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
 import torch
 
 torch.set_num_threads(1)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class TinyWorkflow:
+    """Snakemake invocations of this checkout's workflow on the tiny test config."""
+
+    root = ROOT
+    # the animation stage writes the three.js viewer, which needs `npm ci --prefix web` (CI does it)
+    have_three = (ROOT / "web" / "node_modules" / "three").is_dir()
+
+    def env(self) -> dict:
+        """This interpreter's bin on PATH, the checkout on PYTHONPATH (SLURM jobs inherit both
+        through sbatch --export=ALL)."""
+        env = dict(os.environ)
+        env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+        env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+        return env
+
+    def cmd(self, workdir, *args) -> list:
+        """``snakemake`` on the tiny config in ``workdir`` with 2 cores (no animation without three.js)."""
+        args = list(args)
+        if not self.have_three:  # one --config (a second one would replace the first)
+            if "--config" in args:
+                args.insert(args.index("--config") + 1, "animate_shots=[]")
+            else:
+                args += ["--config", "animate_shots=[]"]
+        return [sys.executable, "-m", "snakemake", "-s", str(ROOT / "workflow" / "Snakefile"), "-d", str(workdir),
+                "--configfile", str(ROOT / ".test" / "config.yaml"), "--cores", "2", *args]
+
+    def run(self, workdir, *args, timeout=1800) -> subprocess.CompletedProcess:
+        return subprocess.run(self.cmd(workdir, *args), capture_output=True, text=True, env=self.env(), cwd=ROOT,
+                              timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def snakemake_tiny() -> TinyWorkflow:
+    return TinyWorkflow()
+
+
+@pytest.fixture(scope="session")
+def tiny_workflow(snakemake_tiny, tmp_path_factory) -> Path:
+    """The working directory of one local run of the tiny workflow (results/ inside)."""
+    wd = tmp_path_factory.mktemp("tiny_workflow")
+    r = snakemake_tiny.run(wd)
+    if r.returncode != 0:
+        pytest.fail(f"the tiny workflow failed locally:\n{r.stderr[-4000:]}")
+    return wd
