@@ -1,5 +1,9 @@
 # FS-Anny benchmark subjects (havefun.generate): 8 training images, 24 evaluation views (config models: Anny, or SMPL-X / MANO).
 
+# seconds of work: on a cluster they run where Snakemake runs, not as scheduler jobs
+localrules:
+    contact_sheet,
+
 
 rule generate_subject:
     output:
@@ -14,6 +18,9 @@ rule generate_subject:
         split=lambda w: w.subject.split("_")[1],
         b=config["benchmark"],
         models=quoted(model_overrides()),
+    resources:
+        mem_mb=stage_mem_mb("generate"),
+        runtime=stage_runtime("generate"),
     threads: 1
     conda:
         "../environment.yml"
@@ -31,6 +38,9 @@ rule contact_sheet:
         report("results/benchmark/{subject}.sheet.png", caption="../workflow/report/contact_sheet.rst", category="Benchmark"),
     log:
         "results/logs/contact_sheet/{subject}.log",
+    resources:
+        mem_mb=stage_mem_mb("light"),
+        runtime=stage_runtime("light"),
     threads: 1
     conda:
         "../environment.yml"
