@@ -819,11 +819,14 @@ def _raster_threads(device: str, n_items_hint: int) -> int:
 
 
 def _filled(shape, dtype: torch.dtype, value, device: torch.device) -> torch.Tensor:
-    """``torch.full`` done by a Warp kernel on the tensor's stream.
+    """``torch.full``; on the CPU done by a Warp kernel.
 
     On the CPU, torch's multi-threaded fill stalls for milliseconds whenever another process holds
     the second core; the Warp fill is one tight single-threaded loop (grid-stride, 1 thread).
     """
+    if torch.device(device).type == "cuda":
+        # one torch launch costs the host far less than a Warp launch; the CPU reason does not apply
+        return torch.full(shape, value, dtype=dtype, device=device)
     t = torch.empty(shape, dtype=dtype, device=device)
     n = t.numel()
     if n == 0:
