@@ -8,7 +8,9 @@ background) and LPIPS-VGG when its real weights are available locally (otherwise
 unavailable, never as a number from a random backbone), plus mask IoU. Writes ``metrics.json``
 (per view and mean) and ``eval_grid.png`` (prediction | truth | error) into ``out_dir``
 (default ``RUN/eval``). Also reports the metrics over the views the training shots do not cover
-(``unseen``: views whose azimuth is more than 30° from every training view's).
+(``unseen``: views whose azimuth is more than 30° from every training view's), and over one fixed set
+for every shot count (``unseen_by_2``: the views unseen by the first two training images, which every
+run trains on), so runs with 2, 4 and 8 shots are compared on the same views.
 """
 
 from __future__ import annotations
@@ -23,7 +25,10 @@ import torch
 
 from havefun.config import EvaluateConfig, register_configs
 
-__all__ = ["evaluate", "unseen_views", "main"]
+__all__ = ["evaluate", "unseen_views", "REF_SHOTS", "main"]
+
+#: the shot count whose unseen views form the fixed comparison set ``unseen_by_2`` of every run
+REF_SHOTS = 2
 
 
 def unseen_views(eval_frames, train_frames, min_gap_deg: float = 30.0) -> list[int]:
@@ -80,6 +85,13 @@ def evaluate(cfg: EvaluateConfig) -> dict:
         u = torch.tensor(unseen, device=device)
         metrics["unseen"] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
         metrics["unseen"]["views"] = unseen
+    # one fixed view set for every shot count: the views the first REF_SHOTS training images miss
+    # (a run with N shots trains on the first N, so more shots can only cover more of these)
+    ref = unseen_views(subject.eval, subject.train[:REF_SHOTS])
+    if ref:
+        u = torch.tensor(ref, device=device)
+        metrics["unseen_by_2"] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
+        metrics["unseen_by_2"]["views"] = ref
     out_dir = Path(cfg.out_dir) if cfg.out_dir else run / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
     grid = image_grid(pred.cpu(), ev["rgb"].cpu())

@@ -106,6 +106,7 @@ def _load(paths: list[str]) -> list[dict]:
         d = json.loads(path.read_text())
         meta, m = d.get("meta", {}), d.get("metrics", {})
         unseen = m.get("unseen") or {}
+        unseen2 = m.get("unseen_by_2") or {}
         rows.append({
             "kind": meta.get("kind"),
             "model": meta.get("model") or f"anny-{meta.get('kind')}",
@@ -120,6 +121,8 @@ def _load(paths: list[str]) -> list[dict]:
             "lpips_reason": (m.get("lpips") or {}).get("reason"),
             "unseen_psnr": (unseen.get("psnr") or {}).get("mean"),
             "unseen_psnr_masked": (unseen.get("psnr_masked") or {}).get("mean"),
+            "unseen2_psnr": (unseen2.get("psnr") or {}).get("mean"),
+            "unseen2_psnr_masked": (unseen2.get("psnr_masked") or {}).get("mean"),
         })
     return rows
 
@@ -166,16 +169,17 @@ def make_table(table: str, inputs: list[str]) -> tuple[str, list[dict]]:
         order = sorted(groups, key=lambda k: (known.index(k) if k in known else len(known), str(k)))
     head = "dataset | method | shots" if table == "comparison" else "setting"
     md = [f"### {TITLES[table]}", "",
-          f"| {head} | subjects | PSNR ↑ | PSNR masked ↑ | SSIM ↑ | LPIPS ↓ | PSNR unseen ↑ | paper PSNR / SSIM / LPIPS |",
-          "|" + "---|" * (len(head.split("|")) + 7)]
+          f"| {head} | subjects | PSNR ↑ | PSNR masked ↑ | SSIM ↑ | LPIPS ↓ | PSNR unseen ↑ | PSNR / masked, unseen by 2 shots ↑ | paper PSNR / SSIM / LPIPS |",
+          "|" + "---|" * (len(head.split("|")) + 8)]
     csv_rows = []
     for k in order:
         rs = groups[k]
-        vals = {m: _mean([r[m] for r in rs]) for m in ("psnr", "psnr_masked", "ssim", "lpips", "unseen_psnr")}
+        vals = {m: _mean([r.get(m) for r in rs]) for m in ("psnr", "psnr_masked", "ssim", "lpips", "unseen_psnr", "unseen2_psnr", "unseen2_psnr_masked")}
         ref = paper.get(k)
         ref_s = "—" if ref is None else f"{ref[0]:.2f} / {ref[1]:.4f} / {ref[2]:.4f}"
         md.append(f"| {_row_label(table, k)} | {len(rs)} | {_fmt(vals['psnr'], 2)} | {_fmt(vals['psnr_masked'], 2)} | "
-                  f"{_fmt(vals['ssim'], 4)} | {_fmt(vals['lpips'], 4)} | {_fmt(vals['unseen_psnr'], 2)} | {ref_s} |")
+                  f"{_fmt(vals['ssim'], 4)} | {_fmt(vals['lpips'], 4)} | {_fmt(vals['unseen_psnr'], 2)} | "
+                  f"{_fmt(vals['unseen2_psnr'], 2)} / {_fmt(vals['unseen2_psnr_masked'], 2)} | {ref_s} |")
         row = {"row": _row_label(table, k), "subjects": len(rs), **vals,
                "paper_psnr": ref[0] if ref else None, "paper_ssim": ref[1] if ref else None, "paper_lpips": ref[2] if ref else None}
         csv_rows.append(row)
@@ -188,7 +192,10 @@ def make_table(table: str, inputs: list[str]) -> tuple[str, list[dict]]:
     if reasons:
         md += ["", "LPIPS n/a: " + "; ".join(sorted(reasons)) + "."]
     md += ["", "Ours: FS-Anny benchmarks (docs/DATA.md), means over subjects of the means over the evaluation views; "
-           "'unseen': the evaluation views more than 30° in azimuth from every training view. Paper: FS-XHumans / FS-DART."]
+           "'unseen': the evaluation views more than 30° in azimuth from every training view of the run; 'unseen by 2 shots': "
+           "one fixed set for every run of a subject, the views more than 30° from both of the first two training views "
+           "(a run with N shots trains on the first N images), so 2-, 4- and 8-shot runs are compared on the same views. "
+           "Paper: FS-XHumans / FS-DART."]
     return "\n".join(md) + "\n", csv_rows
 
 
