@@ -501,9 +501,15 @@ def _analyse_hand(det: dict, W: int, H: int, cfg: PreprocessConfig, file: str, f
     if extent < cfg.min_subject_px:
         raise PhotoError(file, f"subject too small: the hand spans {extent:.0f} px, at least {cfg.min_subject_px} px "
                                "are needed (min_subject_px); use a closer or higher-resolution photo")
+    # a keypoint outside the photo, or (but the wrist, which an arm may carry out of the frame) within
+    # 0.5 % of its edge, where MediaPipe puts the points it extrapolates
+    m = 0.005 * max(W, H)
+    edge = (pts[:, 0] < m) | (pts[:, 0] > W - m) | (pts[:, 1] < m) | (pts[:, 1] > H - m)
+    edge[0] = False
+    inside = inside & ~edge
     if not inside.all():
         names = [HAND_LANDMARKS[i] for i in np.nonzero(~inside)[0]]
-        raise PhotoError(file, f"subject cut off: {len(names)} hand keypoint(s) outside the photo ({', '.join(names[:4])}"
+        raise PhotoError(file, f"subject cut off: {len(names)} hand keypoint(s) outside or at the edge of the photo ({', '.join(names[:4])}"
                                f"{', ...' if len(names) > 4 else ''}); use a photo that shows the whole hand")
     world = det.get("hand_world")
     world = world[0] if world is not None and len(world) else None

@@ -406,7 +406,7 @@ def fit_album(preprocessed_dir, out_dir, cfg: Optional[FitConfig] = None, *, eva
         AlbumError / FitError: nothing usable to fit, or a bad input (named).
     """
     from havefun.body import load_model
-    from havefun.data import Frame, SubjectMeta, load_subject, write_subject
+    from havefun.data import Frame, SubjectMeta, View, load_subject, write_subject
     from havefun.data.photos import load_preprocessed
 
     cfg = cfg or FitConfig()
@@ -417,11 +417,22 @@ def fit_album(preprocessed_dir, out_dir, cfg: Optional[FitConfig] = None, *, eva
     images = pre["images"]
     res = fit_frames(model, images, cfg, progress=progress)
     frames = []
+    with torch.no_grad():
+        root_head = model.rest_joints(torch.as_tensor(res.shape)[None].to(model.device))[0, 0].cpu().numpy()
     for i, im in enumerate(images):
+        # the viewpoint in the body's own frame (the root rotation undone): polar from its up axis,
+        # azimuth from its front, as the benchmarks' views are given
+        from havefun.data.poses import _rotvec_to_matrix
+
+        Rr = _rotvec_to_matrix(res.pose[i, 0].astype(np.float64))
+        centre = -R0.double().numpy().T @ res.w2c[i, :3, 3].astype(np.float64)
+        d = Rr.T @ (centre - root_head)
+        r = float(np.linalg.norm(d))
+        view = View(polar=math.degrees(math.acos(max(-1.0, min(1.0, d[1] / r)))), azimuth=math.degrees(math.atan2(d[0], d[2])), radius=r)
         frames.append(Frame(
             K=res.K[i], w2c=res.w2c[i], pose=res.pose[i], transl=np.zeros(3, np.float32), expression=res.expression[i],
             rgb=im["rgb"], mask=im["mask"][..., None], keypoints=np.asarray(im["keypoints"], np.float32),
-            keypoint_layout=im["keypoint_layout"],
+            keypoint_layout=im["keypoint_layout"], view=view,
             extra={"photo": im["file"], "crop": im["crop"], "focal_source": im["focal_source"], "mirrored": im["mirrored"],
                    "fit": {"keypoint_error_px": round(res.keypoint_error_px[i], 3), "silhouette_iou": round(res.silhouette_iou[i], 4),
                            "left_right_swapped": bool(res.swapped[i])}},
