@@ -8,6 +8,7 @@ wildcard_constraints:
     method=r"havefun|template|static",
     shots=r"[1-8]",
     variant=r"[A-Za-z0-9_.]+",
+    album=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
 
 
 PAPER_SDS = {2: 0.05, 4: 0.01, 8: 0.01}
@@ -129,3 +130,53 @@ def animate_targets():
                 d = f"results/animate/{subj}/havefun/{shots}shot/base"
                 out += [f"{d}/contact_sheet.png", f"{d}/avatar.glb", f"{d}/avatar.html", f"{d}/animate.json"]
     return out
+
+
+# ------------------------------------------------------------------------ real photos (rules/photos.smk)
+def photos_album():
+    """The album name of config["photos"] (its `name`, else the folder's name)."""
+    p = config.get("photos")
+    if not p:
+        return None
+    return p.get("name") or os.path.basename(os.path.normpath(p["dir"]))
+
+
+def photos_targets():
+    """What `snakemake photos` builds: the chain up to the reconstruction, and the animation/export
+    unless photos.animate is false. Empty (a clear error) without a `photos:` config."""
+    album = photos_album()
+    if album is None:
+        raise ValueError("the `photos` target needs a `photos: {dir: ..., kind: body|hand}` entry in the config "
+                         "(e.g. --config 'photos={dir: my_album, kind: body}'); see docs/PHOTOS.md")
+    out = [f"results/photos/{album}/reconstruct/avatar.pt", f"results/photos/{album}/reconstruct/renders/train_views.png"]
+    if config["photos"].get("animate", True):
+        out += [f"results/photos/{album}/animate/contact_sheet.png", f"results/photos/{album}/animate/avatar.glb"]
+    return out
+
+
+def _quote(ov):
+    return " ".join(f"'{o}'" for o in ov)
+
+
+def photos_preprocess_overrides(wildcards):
+    p = config["photos"]
+    ov = [f"kind={p['kind']}", f"resolution={p.get('resolution', 512)}", f"require_full_body={str(p.get('require_full_body', True)).lower()}"]
+    if p.get("fov_deg") is not None:
+        ov.append(f"fov_deg={p['fov_deg']}")
+    return _quote(ov + list(p.get("preprocess_overrides", [])))
+
+
+def photos_fit_overrides(wildcards):
+    p = config["photos"]
+    ov = [f"kind={p['kind']}", f"device={'cpu' if config.get('device', 'auto') == 'auto' else config['device']}"]
+    if p.get("height_m") is not None:
+        ov.append(f"height_m={p['height_m']}")
+    return _quote(ov + list(p.get("fit_overrides", [])))
+
+
+def photos_reconstruct_overrides(wildcards):
+    p = config["photos"]
+    shots = p.get("shots", 4)
+    ov = [f"subject={p['kind']}", f"preset={config['preset']}", f"data.shots={shots}", f"device={config.get('device', 'auto')}",
+          "progress=false", "loss.normal=0", "loss.depth=0", "tag=photos"]
+    return _quote(ov + list(config.get("reconstruct_overrides", [])) + list(p.get("reconstruct_overrides", [])))

@@ -61,3 +61,21 @@ properties:
     type: array
     items: {type: string}
     default: []
+  photos:
+    description: a user's album for the `photos` target (docs/PHOTOS.md)
+    type: object
+    additionalProperties: false
+    required: [dir, kind]
+    properties:
+      dir: {type: string, minLength: 1, description: "folder of .jpg/.jpeg/.png photos"}
+      kind: {type: string, enum: [body, hand]}
+      name: {type: string, pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$", description: "album name (default: the folder name)"}
+      shots: {type: integer, minimum: 1, maximum: 8, default: 4, description: "photos the reconstruction uses (the first N good ones)"}
+      resolution: {type: integer, minimum: 32, default: 512}
+      fov_deg: {type: number, exclusiveMinimum: 1, exclusiveMaximum: 170, description: "vertical field of view, overrides EXIF"}
+      height_m: {type: number, exclusiveMinimum: 0.3, exclusiveMaximum: 2.6, description: "the person's height, fixes the scale"}
+      require_full_body: {type: boolean, default: true}
+      animate: {type: boolean, default: true}
+      preprocess_overrides: {type: array, items: {type: string}, default: []}
+      fit_overrides: {type: array, items: {type: string}, default: []}
+      reconstruct_overrides: {type: array, items: {type: string}, default: []}
