@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     p.add_argument("--kinds", nargs="+", default=["body", "hand"])
     p.add_argument("--shots", type=int, default=4)
     p.add_argument("--skip-reconstruct", action="store_true")
+    p.add_argument("--reconstruct", nargs="+", default=["true", "fitted", "fitted_height"],
+                   help="which subjects to reconstruct: true (benchmark), fitted, fitted_height (body)")
+    p.add_argument("--iterations", type=int, default=None, help="optim.iterations (default: the preset's)")
     a = p.parse_args(argv)
     import torch
 
@@ -107,12 +110,13 @@ def main(argv=None) -> int:
             print(f"[photos-bench] {kind} {name}: {json.dumps({k: round(v, 3) for k, v in err['mean'].items()})}", file=sys.stderr)
         if not a.skip_reconstruct:
             entry["reconstruct"] = {}
-            runs = [("true", subj)] + [(n, out / kind / n) for n, _ in variants]
+            runs = [r for r in [("true", subj)] + [(n, out / kind / n) for n, _ in variants] if r[0] in a.reconstruct]
             for name, sdir in runs:
                 rd = out / kind / "runs" / name
                 rd.mkdir(parents=True, exist_ok=True)
                 secs = _run([sys.executable, "-m", "havefun.reconstruct", f"data.subject_dir={sdir}", f"out_dir={rd}", f"subject={kind}",
-                             "preset=default", f"data.shots={a.shots}", "progress=false", "loss.normal=0", "loss.depth=0", "device=cpu"],
+                             "preset=default", f"data.shots={a.shots}", "progress=false", "loss.normal=0", "loss.depth=0", "device=cpu"]
+                            + ([f"optim.iterations={a.iterations}"] if a.iterations else []),
                             rd / "reconstruct.log")
                 _run([sys.executable, "-m", "havefun.evaluate", f"run_dir={rd}", f"subject_dir={sdir}", f"out_dir={rd / 'eval'}", "device=cpu"],
                      rd / "evaluate.log")

@@ -13,8 +13,9 @@ use); ``--print-python`` prints its interpreter, ``--force`` rebuilds it.
 What is installed (pip only, from PyPI): ``mediapipe==0.10.21`` **without its declared
 dependencies** (they include jax, jaxlib, sounddevice, sentencepiece and the non-headless OpenCV,
 none of which the solutions need, ~250 MB), then only what the solutions import:
-:data:`REQUIREMENTS`. Measured on the 2-core development machine with a warm pip cache: ~15 s; from
-an empty pip cache (PyPI downloads of ~110 MB): ~35 s. The environment takes ~430 MB on disk.
+:data:`REQUIREMENTS`. Measured on the 2-core development machine with a warm pip cache: ~15 s; with
+an empty pip cache (PIP_NO_CACHE_DIR=1, ~110 MB of downloads): ~15 s as well. The environment takes
+~430 MB on disk.
 
 Location: ``$HAVEFUN_MEDIAPIPE_VENV`` if set, else ``<HAVEFUN_CACHE_DIR or ~/.cache/havefun>/
 mediapipe-venv-0.10.21-py3XY``. It is built in a temporary sibling folder and renamed into place,
