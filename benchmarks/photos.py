@@ -120,7 +120,7 @@ def main(argv=None) -> int:
                             rd / "reconstruct.log")
                 _run([sys.executable, "-m", "havefun.evaluate", f"run_dir={rd}", f"subject_dir={sdir}", f"out_dir={rd / 'eval'}", "device=cpu"],
                      rd / "evaluate.log")
-                m = json.loads((rd / "eval" / "metrics.json").read_text())
+                m = json.loads((rd / "eval" / "metrics.json").read_text())["metrics"]
                 flat = {k: v["mean"] for k, v in m.items() if isinstance(v, dict) and "mean" in v}
                 flat.update({f"unseen_{k}": v["mean"] for k, v in m.get("unseen", {}).items() if isinstance(v, dict) and "mean" in v})
                 entry["reconstruct"][name] = {"metrics": flat, "seconds": round(secs, 1)}
