@@ -155,7 +155,8 @@ def get_final_output():
     runs = sorted({m for t in enabled_tables() for m in table_inputs(t)})
     for m in runs:
         run = os.path.dirname(m).replace("results/evaluate/", "results/reconstruct/", 1)
-        out += [m, os.path.join(os.path.dirname(m), "eval_grid.png"), os.path.join(run, "avatar.pt"), os.path.join(run, "renders", "train_views.png")]
+        out += [m, os.path.join(os.path.dirname(m), "eval_grid.png"), os.path.join(run, "avatar.pt"), os.path.join(run, "renders", "train_views.png"),
+                os.path.join(run, "renders", "losses.svg")]
     subs = sorted({m.split("/")[2] for m in runs})
     out += [f"results/benchmark/{s}.sheet.png" for s in subs]
     out += animate_targets()

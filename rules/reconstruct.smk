@@ -31,3 +31,27 @@ rule reconstruct:
     shell:
         "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.reconstruct data.subject_dir={input.subject} out_dir={params.out_dir}"
         " {params.overrides} > {log} 2>&1"
+
+
+# a fraction of a second: on a cluster it runs where Snakemake runs, not as a scheduler job
+localrules:
+    loss_curve,
+
+
+rule loss_curve:
+    input:
+        losses="results/reconstruct/{subject}/{method}/{shots}shot/{variant}/losses.csv",
+    output:
+        svg=report(
+            "results/reconstruct/{subject}/{method}/{shots}shot/{variant}/renders/losses.svg",
+            caption="../workflow/report/loss_curve.rst",
+            category="Loss curves",
+            subcategory="{subject}",
+        ),
+    log:
+        "results/logs/loss_curve/{subject}/{method}_{shots}shot_{variant}.log",
+    threads: 1
+    conda:
+        "../environment.yml"
+    shell:
+        "python -m havefun.plots {input.losses} {output.svg} --title '{wildcards.subject} {wildcards.method} {wildcards.shots}-shot {wildcards.variant}' > {log} 2>&1"
