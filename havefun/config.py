@@ -111,6 +111,11 @@ class LossConfig:
     crops: bool = True  # extra head and hand renders for the body (paper: 256²)
     crop_resolution: int = 256
     crop_weight: float = 1.0
+    # where the texture terms (rgb, perceptual) compare colours: "image" (every pixel, the paper's
+    # formulation) or "subject" (outside the true mask the render is replaced by the truth, so the
+    # colour field is never pushed towards the background where the surface overshoots the
+    # silhouette; the mask term alone moves the silhouette)
+    rgb_region: str = "image"
 
 
 @dataclass
@@ -187,6 +192,8 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
             problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
         problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
+    if cfg.loss.rgb_region not in ("image", "subject"):
+        problems.append(f"loss.rgb_region must be 'image' or 'subject', got {cfg.loss.rgb_region!r}")
     # cfg.guidance (GuidanceConfig) validates itself when the config is instantiated
     if cfg.model.grid_shape not in ("cube", "box"):
         problems.append(f"model.grid_shape must be cube or box, got {cfg.model.grid_shape!r}")

@@ -148,10 +148,14 @@ def _view_losses(out, tgt: dict, cfg, perceptual) -> dict[str, torch.Tensor]:
 
     lw = cfg.loss
     terms = {}
+    rgb = out.rgb
+    if lw.rgb_region == "subject":  # colours compared on the subject only (see LossConfig.rgb_region)
+        inside = (tgt["mask"] > 0.5).to(rgb.dtype)
+        rgb = inside * rgb + (1.0 - inside) * tgt["rgb"]
     if lw.rgb > 0:
-        terms["rgb"] = lw.rgb * L.mse(out.rgb, tgt["rgb"])
+        terms["rgb"] = lw.rgb * L.mse(rgb, tgt["rgb"])
     if lw.perceptual > 0:
-        terms["perceptual"] = lw.perceptual * perceptual(out.rgb, tgt["rgb"])
+        terms["perceptual"] = lw.perceptual * perceptual(rgb, tgt["rgb"])
     if lw.mask > 0:
         terms["mask"] = lw.mask * L.mask_loss(out.mask, tgt["mask"])
     if lw.normal > 0 and tgt.get("normal") is not None:

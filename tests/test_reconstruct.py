@@ -145,6 +145,32 @@ def test_config_errors(hand_subject, tmp_path):
         reconstruct(_cfg(tmp_path / "missing", tmp_path / "x"))
     with pytest.raises(ReconstructionError, match="cannot read the subject"):
         reconstruct(_cfg(hand_subject, tmp_path / "x", "data.shots=3"))  # only 2 training images
+    with pytest.raises(ValueError, match="loss.rgb_region must be 'image' or 'subject'"):
+        reconstruct(_cfg(hand_subject, tmp_path / "x", "loss.rgb_region=everywhere"))
+
+
+@pytest.mark.parametrize("region", ["image", "subject"])
+def test_rgb_region_decides_where_colours_are_compared(region, hand_subject, tmp_path):
+    """With rgb_region=subject, render pixels outside the true mask get no texture-loss gradient
+    (the surface overshooting the silhouette is not painted background-white); inside they do."""
+    from types import SimpleNamespace
+
+    from havefun.reconstruct import _view_losses
+
+    cfg = _cfg(hand_subject, tmp_path, f"loss.rgb_region={region}", "loss.normal=0", "loss.depth=0")
+    torch.manual_seed(0)
+    mask = torch.zeros(1, 16, 16, 1)
+    mask[:, 4:12, 4:12] = 1.0
+    tgt = {"rgb": torch.rand(1, 16, 16, 3), "mask": mask}
+    rgb = torch.rand(1, 16, 16, 3, requires_grad=True)
+    out = SimpleNamespace(rgb=rgb, mask=torch.ones(1, 16, 16, 1))
+    terms = _view_losses(out, tgt, cfg, lambda a, b: ((a - b) ** 2).mean())
+    (terms["rgb"] + terms["perceptual"]).backward()
+    g = rgb.grad.abs().sum(-1)[0]
+    assert g[4:12, 4:12].min() > 0  # inside the subject: compared in both modes
+    outside = g.clone()
+    outside[4:12, 4:12] = 0
+    assert (outside.max() == 0) == (region == "subject")
 
 
 @pytest.fixture(scope="module")
