@@ -53,6 +53,7 @@ __all__ = [
 
 PAPER_LAMBDA_SDS = {2: 0.05, 4: 0.01, 8: 0.01}  # paper Sec. 4.3 "Effect of few-shot guidance"
 WEIGHTINGS = ("sds", "fantasia", "uniform")
+REDUCTIONS = ("mean", "sum")
 BACKENDS = ("none", "zero123", "own")
 
 
@@ -122,6 +123,11 @@ class GuidanceConfig:
         t_max_final: ``t_max`` is annealed linearly to this between the fractions ``anneal_start``
             and ``anneal_end`` of the run (set it equal to ``t_max`` for no annealing).
         grad_clip: clamp each element of ``w(t)(ε̂ - ε)`` to ``±grad_clip`` (None = no clipping).
+        reduction: how the SDS loss reduces over the elements of a sample: ``"mean"`` (default:
+            ``∂loss/∂z = g / (N·C·h·w)``, as the reconstruction losses, which are per-pixel means, so
+            ``λ_sds`` weighs SDS against them on the same footing) or ``"sum"`` (threestudio's
+            convention, ``∂loss/∂z = g / N``; with it ``λ_sds = 0.01`` let SDS overwhelm the texture of
+            the default-preset runs, docs/RESULTS.md).
         lambda_sds: weight of the SDS loss; None = the paper's per-shot default.
         every_k: apply the guidance every ``k``-th optimisation step.
         polar_min_deg, polar_max_deg: novel-view polar angles (degrees from +Y).
@@ -144,6 +150,7 @@ class GuidanceConfig:
     anneal_start: float = 0.0
     anneal_end: float = 0.5
     grad_clip: Optional[float] = None
+    reduction: str = "mean"
     lambda_sds: Optional[float] = None
     every_k: int = 1
     polar_min_deg: float = 45.0
@@ -164,6 +171,8 @@ class GuidanceConfig:
             raise bad("backend", f"one of {BACKENDS}", self.backend)
         if self.weighting not in WEIGHTINGS:
             raise bad("weighting", f"one of {WEIGHTINGS}", self.weighting)
+        if self.reduction not in REDUCTIONS:
+            raise bad("reduction", f"one of {REDUCTIONS}", self.reduction)
         if self.precision not in ("auto", "fp32", "fp16", "bf16"):
             raise bad("precision", "'auto', 'fp32', 'fp16' or 'bf16'", self.precision)
         for name in ("t_min", "t_max", "t_max_final"):
@@ -375,6 +384,7 @@ def score_distillation(
     generator: Optional[torch.Generator] = None,
     t: Optional[torch.Tensor] = None,
     noise: Optional[torch.Tensor] = None,
+    reduction: str = "sum",
 ) -> dict:
     """The SDS step (paper Eq. 12) on clean samples ``z [N, C, h, w]`` (latents or images, with grad).
 
@@ -382,7 +392,8 @@ def score_distillation(
     ``[2N, C, h, w]`` / ``[2N]`` (rows ``0..N-1`` unconditional, ``N..2N-1`` conditioned on reference
     ``i``) and returns ``ε̂ [2N, C, h, w]``; without (``guidance_scale == 1``) ``[N]`` rows, all
     conditional. ``ε̂ = ε̂_u + s (ε̂_c - ε̂_u)``; ``g = nan_to_num(w(t) (ε̂ - ε))``, clamped to
-    ``±grad_clip``; ``loss = 0.5 Σ (z - sg(z - g))² / N`` so ``∂loss/∂z = g / N``.
+    ``±grad_clip``; ``loss = 0.5 Σ (z - sg(z - g))² / N`` so ``∂loss/∂z = g / N`` (``reduction="sum"``,
+    threestudio's), or divided by every element, ``∂loss/∂z = g / (N·C·h·w)`` (``"mean"``).
 
     ``t`` / ``noise`` may be given (tests); otherwise drawn from ``generator`` (``t ~
     U[T t_min, T t_max]`` per sample, ``ε ~ N(0, I)``), on the generator's device, then moved.
@@ -392,6 +403,8 @@ def score_distillation(
     """
     if z.ndim != 4:
         raise ValueError(f"score_distillation(): z must be [N, C, h, w], got {tuple(z.shape)}")
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"score_distillation(): reduction must be one of {REDUCTIONS}, got {reduction!r}")
     N = z.shape[0]
     T = alphas_cumprod.shape[0]
     dev = z.device
@@ -422,7 +435,7 @@ def score_distillation(
         if grad_clip is not None:
             grad = grad.clamp(-float(grad_clip), float(grad_clip))
     target = (zf - grad).detach()
-    loss = 0.5 * F.mse_loss(zf, target, reduction="sum") / N
+    loss = 0.5 * F.mse_loss(zf, target, reduction="sum") / (N if reduction == "sum" else zf.numel())
     return {
         "loss": loss,
         "grad_norm": grad.norm().detach(),

@@ -87,5 +87,5 @@ class SDSDriver:
         # t and ε come from the run's (CPU) generator on every device, so a run, and its resume from a
         # checkpoint, draw the same noise; the few numbers travel to the device
         res = self.prior.sds(out.rgb, self.cond, dv, t_range=self.gcfg.t_range_at(step, total),
-                             guidance_scale=self.gcfg.guidance_scale, generator=gen)
+                             guidance_scale=self.gcfg.guidance_scale, generator=gen, reduction=self.gcfg.reduction)
         return self.lambda_sds * res["loss"]

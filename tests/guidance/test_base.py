@@ -50,6 +50,9 @@ def test_guidance_config_lambda_and_validation():
         GuidanceConfig(polar_min_deg=100, polar_max_deg=90)
     with pytest.raises(ValueError, match="every_k"):
         GuidanceConfig(every_k=0)
+    with pytest.raises(ValueError, match="reduction must be one of"):
+        GuidanceConfig(reduction="max")
+    assert GuidanceConfig().reduction == "mean"
     assert make_prior(GuidanceConfig()) is None
 
 
@@ -187,6 +190,13 @@ def test_sds_gradient_is_weighted_noise_residual(device, weighting):
     torch.testing.assert_close(out["loss"], 0.5 * g.pow(2).sum() / N, rtol=1e-5, atol=1e-6)
     assert fake.calls == [(2 * N, True)]  # ONE batched call with 2N rows (uncond first)
     assert out["grad_norm"].item() == pytest.approx(g.norm().item(), rel=1e-5)
+    # reduction="mean": the same residual, divided by every element (as a per-pixel-mean loss)
+    z2 = z.detach().clone().requires_grad_(True)
+    out2 = score_distillation(z2, fake, ac, guidance_scale=s, weighting=weighting, t=t, noise=noise, reduction="mean")
+    out2["loss"].backward()
+    torch.testing.assert_close(z2.grad, g / z.numel(), rtol=1e-5, atol=1e-8)
+    with pytest.raises(ValueError, match="reduction must be one of"):
+        score_distillation(z2, fake, ac, t=t, noise=noise, reduction="none")
 
 
 def test_sds_no_cfg_clip_nan_and_determinism():
