@@ -50,6 +50,9 @@ rule loss_curve:
         ),
     log:
         "results/logs/loss_curve/{subject}/{method}_{shots}shot_{variant}.log",
+    resources:
+        mem_mb=stage_mem_mb("light"),
+        runtime=stage_runtime("light"),
     threads: 1
     conda:
         "../environment.yml"
