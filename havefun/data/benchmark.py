@@ -55,6 +55,8 @@ __all__ = [
     "Identity",
     "make_identity",
     "render_truth",
+    "posed_vertices",
+    "fit_view_cameras",
 ]
 
 TRAIN_AZIMUTHS = (0.0, 180.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0)
@@ -308,7 +310,8 @@ def _fitting_radius(points: torch.Tensor, centre: torch.Tensor, polar, azim, fov
     return (perp.max(0).values * margin / math.tan(math.radians(fov_y_deg) / 2) + along.max(0).values)
 
 
-def _posed_vertices(model, ident, pose) -> torch.Tensor:
+def posed_vertices(model, ident, pose) -> torch.Tensor:
+    """The identity's canonical vertices (clothing and hair offsets included) skinned to ``pose`` [J, 3]."""
     from havefun.body import canonical_to_pose
     from havefun.geometry.skinning import lbs
 
@@ -316,7 +319,7 @@ def _posed_vertices(model, ident, pose) -> torch.Tensor:
     return lbs(ident.canonical_verts, model.skin_weights, T)[0].detach()
 
 
-def _fit_cameras(points: torch.Tensor, polar, azim, cfg: BenchmarkConfig, shared_radius: bool):
+def fit_view_cameras(points: torch.Tensor, polar, azim, cfg: BenchmarkConfig, shared_radius: bool):
     """Cameras at the viewpoints, aimed at the bounding-box centre of ``points``, at the default
     distance or farther where the subject would not fit; ``shared_radius``: one distance for all."""
     from havefun.render import cameras_from_spherical
@@ -358,7 +361,7 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
             arch, expr = "hand", torch.zeros(0)
         polar = 90.0 + float(rng.uniform(-1, 1)) * cfg.view_jitter_deg
         azim = TRAIN_AZIMUTHS[i] + float(rng.uniform(-1, 1)) * cfg.view_jitter_deg
-        cams, radius, _ = _fit_cameras(_posed_vertices(model, ident, pose), polar, azim, cfg, shared_radius=False)
+        cams, radius, _ = fit_view_cameras(posed_vertices(model, ident, pose), polar, azim, cfg, shared_radius=False)
         radius = float(radius[0])
         maps = render_truth(model, ident, pose, expr if expr.numel() else None, cams, cfg)
         est = _simulate_estimates(maps, 0, radius, rng_noise, cfg.noise)
@@ -379,7 +382,7 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
     # evaluation: canonical pose, neutral expression, sphere-distributed views, exact maps
     pose_c = model.canonical_pose()
     e_polar, e_azim = fibonacci_sphere(cfg.n_eval, EVAL_POLAR_RANGE)
-    ecams, _, centre = _fit_cameras(_posed_vertices(model, ident, pose_c), e_polar, e_azim, cfg, shared_radius=True)
+    ecams, _, centre = fit_view_cameras(posed_vertices(model, ident, pose_c), e_polar, e_azim, cfg, shared_radius=True)
     eval_frames = []
     for i0 in range(0, cfg.n_eval, 8):  # render a few views per call (memory at 2x supersampling)
         sub = ecams[i0:i0 + 8]

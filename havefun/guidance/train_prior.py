@@ -232,7 +232,7 @@ PRESETS = ("cpu", "gpu", "test")
 def _render_identity(kind: str, index: int, dcfg: PriorDataConfig) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Groups of one identity: ``images uint8 [G, V, R, R, 3]``, ``views float32 [G, V, 3]``, canonical flags."""
     from havefun.body import load_model
-    from havefun.data.benchmark import BenchmarkConfig, _fit_cameras, _posed_vertices, make_identity, render_truth, subject_seed
+    from havefun.data.benchmark import BenchmarkConfig, fit_view_cameras, posed_vertices, make_identity, render_truth, subject_seed
     from havefun.data.poses import sample_body_pose, sample_expression, sample_hand_pose
     from havefun.render import cameras_from_spherical
 
@@ -258,8 +258,8 @@ def _render_identity(kind: str, index: int, dcfg: PriorDataConfig) -> tuple[np.n
         V = dcfg.views_per_pose
         polar = np.degrees(np.arccos(rng.uniform(hi, lo, size=V)))
         azim = rng.uniform(-180.0, 180.0, size=V)
-        pts = _posed_vertices(model, ident, pose)
-        _, radius, centre = _fit_cameras(pts, torch.tensor(polar, dtype=torch.float32), torch.tensor(azim, dtype=torch.float32),
+        pts = posed_vertices(model, ident, pose)
+        _, radius, centre = fit_view_cameras(pts, torch.tensor(polar, dtype=torch.float32), torch.tensor(azim, dtype=torch.float32),
                                          bcfg, shared_radius=True)
         radius = radius.double().numpy() * (1.0 + dcfg.radius_jitter * rng.uniform(-1, 1, size=V))
         r = float(radius.max())
