@@ -20,4 +20,4 @@ rule train_prior:
     conda:
         "../environment.yml"
     shell:
-        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.guidance.train_prior --kind {wildcards.kind} --out {output.ckpt} --preset {params.preset} > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.guidance.train_prior kind={wildcards.kind} out={output.ckpt} prior_preset={params.preset} > {log} 2>&1"

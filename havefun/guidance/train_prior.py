@@ -11,7 +11,7 @@ training pairs (reference view, target view, ΔR) are drawn on the fly from with
 images of a pair always show the same pose. The renders are cached to a ``.npz`` keyed by the data
 config (atomic write), so a rerun skips rendering.
 
-Training: ε-prediction MSE under the cosine schedule, uniform ``t``, the reference dropped 10% of the
+Training: ε- or v-prediction MSE under the cosine schedule, uniform ``t``, the reference dropped 10% of the
 time (classifier-free guidance), AdamW, gradient clipping, an EMA of the weights (used for sampling).
 The checkpoint (state dict + EMA + model config + training metadata) is written atomically, also
 every ``checkpoint_every`` steps, with a resume file beside it.
@@ -19,12 +19,13 @@ every ``checkpoint_every`` steps, with a resume file beside it.
 Evaluation (:func:`evaluate_prior`): held-out prior-split identities (indices after the training ones),
 DDIM novel views vs copying the reference image, PSNR and SSIM against the true view, a sample grid PNG.
 
-    python -m havefun.guidance.train_prior --kind hand --out results/prior/hand.pt [--preset cpu|gpu] [--eval]
+    python -m havefun.guidance.train_prior kind=hand out=results/prior/hand.pt [prior_preset=cpu|gpu|test] [eval=true]
+
+(a Hydra app, ``configs/train_prior.yaml``; ``steps=``, ``identities=``, ``workers=``, ... override the preset.)
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -38,6 +39,7 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 import torch.nn.functional as F
+from omegaconf import MISSING
 
 from havefun.guidance.base import relative_view
 from havefun.guidance.own_prior import (
@@ -622,39 +624,46 @@ def evaluate_prior(checkpoint, *, n_identities: int = 4, start_index: Optional[i
 
 
 # ------------------------------------------------------------------------------------------ CLI
-def main(argv=None) -> int:
-    from havefun.io.signals import exit_on_sigterm
+@dataclass
+class TrainPriorAppConfig:
+    """The Hydra app's schema (``configs/train_prior.yaml``): a preset (``prior_preset``: ``cpu`` | ``gpu`` | ``test``,
+    see :func:`preset`) and the few settings a user changes; None keeps the preset's value."""
 
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    p = argparse.ArgumentParser(prog="python -m havefun.guidance.train_prior", description=__doc__.split("\n\n")[0])
-    p.add_argument("--kind", choices=["body", "hand"], required=True)
-    p.add_argument("--out", required=True, help="checkpoint path (.pt)")
-    p.add_argument("--preset", choices=PRESETS, default="cpu")
-    p.add_argument("--steps", type=int, default=None)
-    p.add_argument("--batch-size", type=int, default=None)
-    p.add_argument("--identities", type=int, default=None, help="training identities of the prior split")
-    p.add_argument("--device", default=None)
-    p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--workers", type=int, default=None, help="processes rendering the data")
-    p.add_argument("--cache-dir", default=None)
-    p.add_argument("--no-resume", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--eval", action="store_true", help="then evaluate on held-out prior identities (writes <out>.eval.json/.png)")
-    p.add_argument("--eval-identities", type=int, default=4)
-    p.add_argument("--eval-steps", type=int, default=30)
-    p.add_argument("--eval-guidance", type=float, default=2.0)
-    p.add_argument("--eval-samples", type=int, default=2)
-    a = p.parse_args(argv)
+    kind: str = MISSING  # body | hand
+    out: str = MISSING  # checkpoint path (.pt)
+    prior_preset: str = "cpu"  # cpu | gpu | test (named so: `preset` is the reconstruction's config group)
+    steps: Optional[int] = None
+    batch_size: Optional[int] = None
+    identities: Optional[int] = None  # training identities of the prior split
+    device: Optional[str] = None
+    threads: Optional[int] = None
+    workers: Optional[int] = None  # processes rendering the data
+    cache_dir: Optional[str] = None
+    resume: bool = True
+    progress: bool = True
+    eval: bool = False  # then evaluate on held-out prior identities (<out>.eval.json / .png)
+    eval_identities: int = 4
+    eval_steps: int = 30
+    eval_guidance: float = 2.0
+    eval_samples: int = 2
+
+
+def run_app(a: TrainPriorAppConfig) -> Path:
+    """Train (and with ``eval`` evaluate) as the app's config says; returns the checkpoint path."""
+    if a.kind not in ("body", "hand"):
+        raise ValueError(f"train_prior: kind must be 'body' or 'hand', got {a.kind!r}")
+    if a.prior_preset not in PRESETS:
+        raise ValueError(f"train_prior: prior_preset must be one of {PRESETS}, got {a.prior_preset!r}")
     over = {}
-    for k, v in (("steps", a.steps), ("batch_size", a.batch_size), ("device", a.device), ("threads", a.threads),
-                 ("workers", a.workers), ("cache_dir", a.cache_dir)):
+    for k in ("steps", "batch_size", "device", "threads", "workers", "cache_dir"):
+        v = getattr(a, k)
         if v is not None:
             over[k] = v
     if a.identities is not None:
         over["data.n_identities"] = a.identities
-    over["resume"] = not a.no_resume
-    over["progress"] = not a.no_progress
-    cfg = preset(a.preset, kind=a.kind, out=a.out, **over)
+    over["resume"] = bool(a.resume)
+    over["progress"] = bool(a.progress)
+    cfg = preset(a.prior_preset, kind=a.kind, out=a.out, **over)
     t0 = time.time()
     ckpt = train_prior(cfg)
     print(f"[train_prior] wrote {ckpt} in {time.time() - t0:.1f} s", file=sys.stderr)
@@ -664,11 +673,36 @@ def main(argv=None) -> int:
         out = Path(a.out)
         res = evaluate_prior(ckpt, n_identities=a.eval_identities, steps=a.eval_steps, guidance_scale=a.eval_guidance,
                              samples=a.eval_samples, out_png=out.with_suffix(".eval.png"), device=cfg.device,
-                             cache_dir=cfg.cache_dir or str(out.parent / "prior_cache"), progress=not a.no_progress)
+                             cache_dir=cfg.cache_dir or str(out.parent / "prior_cache"), progress=bool(a.progress))
         write_json_atomic(out.with_suffix(".eval.json"), res)
         print(json.dumps({k: v for k, v in res.items() if k != "by_delta_azimuth"}, indent=1))
-    return 0
+    return Path(ckpt)
+
+
+def main() -> None:
+    """``python -m havefun.guidance.train_prior kind=hand out=results/prior/hand.pt [prior_preset=cpu|gpu|test] [eval=true] ...``
+
+    A Hydra app (``configs/train_prior.yaml``, schema :class:`TrainPriorAppConfig`): a typo or a bad
+    value fails before any work starts; ``-m`` sweeps (e.g. ``steps=1500,3000``) work as usual."""
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    import hydra
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    ConfigStore.instance().store(name="train_prior_schema", node=TrainPriorAppConfig)
+
+    @hydra.main(version_base="1.3", config_path="../../configs", config_name="train_prior")
+    def _app(cfg) -> None:
+        try:
+            run_app(OmegaConf.to_object(cfg))
+        except (FileNotFoundError, ValueError, RuntimeError) as e:
+            print(f"train_prior: error: {e}", file=sys.stderr)
+            raise SystemExit(1) from None
+
+    _app()
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

@@ -232,3 +232,33 @@ def test_train_prior_end_to_end_and_resume(tmp_path, monkeypatch):
     assert grid.shape == (4 * 32, 4 * 32, 3)
     with pytest.raises(ValueError, match="overlap the training"):
         evaluate_prior(path, n_identities=1, start_index=1)
+
+
+def test_train_prior_hydra_app_validates_and_runs(tmp_path):
+    """The trainer is a Hydra app: a typo or a bad value fails before any work; the test preset trains,
+    writes the checkpoint and, with eval=true, the evaluation JSON and grid."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from hydra.core.config_store import ConfigStore
+    from hydra.errors import ConfigCompositionException
+    from omegaconf import OmegaConf
+
+    from havefun.guidance.train_prior import TrainPriorAppConfig, run_app
+
+    ConfigStore.instance().store(name="train_prior_schema", node=TrainPriorAppConfig)
+    configs = str(Path(__file__).resolve().parents[2] / "configs")
+    out = tmp_path / "hand.pt"
+    with initialize_config_dir(version_base="1.3", config_dir=configs):
+        with pytest.raises(ConfigCompositionException):
+            compose("train_prior", overrides=["kind=hand", f"out={out}", "stepz=3"])  # typo
+        with pytest.raises(ConfigCompositionException):
+            compose("train_prior", overrides=["kind=hand", f"out={out}", "steps=many"])
+        bad = OmegaConf.to_object(compose("train_prior", overrides=["kind=foot", f"out={out}"]))
+        cfg = OmegaConf.to_object(compose("train_prior", overrides=[
+            "kind=hand", f"out={out}", "prior_preset=test", "eval=true", "eval_identities=1", "eval_steps=2",
+            "eval_samples=1", "progress=false", f"cache_dir={tmp_path / 'cache'}"]))
+    with pytest.raises(ValueError, match="kind must be 'body' or 'hand'"):
+        run_app(bad)
+    assert run_app(cfg) == out and out.is_file()
+    assert out.with_suffix(".eval.json").is_file() and out.with_suffix(".eval.png").is_file()

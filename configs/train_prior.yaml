@@ -1,0 +1,16 @@
+# python -m havefun.guidance.train_prior kind=hand out=results/prior/hand/prior.pt [prior_preset=cpu|gpu|test] [eval=true]
+# Schema: havefun/guidance/train_prior.py TrainPriorAppConfig; the presets themselves are train_prior.preset().
+defaults:
+  - train_prior_schema
+  - override hydra/job_logging: stdout
+  - _self_
+
+kind: ???
+out: ???
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false
