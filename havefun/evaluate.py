@@ -80,18 +80,14 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     pmask = torch.cat(masks)
     metrics = evaluate_views(pred, ev["rgb"], ev["mask"], pred_mask=pmask)
     shots = int(meta.get("shots", len(subject.train)))
-    unseen = unseen_views(subject.eval, subject.train[:shots])
-    if unseen:
-        u = torch.tensor(unseen, device=device)
-        metrics["unseen"] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
-        metrics["unseen"]["views"] = unseen
-    # one fixed view set for every shot count: the views the first REF_SHOTS training images miss
-    # (a run with N shots trains on the first N, so more shots can only cover more of these)
-    ref = unseen_views(subject.eval, subject.train[:REF_SHOTS])
-    if ref:
-        u = torch.tensor(ref, device=device)
-        metrics["unseen_by_2"] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
-        metrics["unseen_by_2"]["views"] = ref
+    # ``unseen``: the views this run's shots miss; ``unseen_by_2``: one fixed set for every shot count,
+    # the views the first REF_SHOTS training images miss (a run with N shots trains on the first N)
+    for key, train in (("unseen", subject.train[:shots]), ("unseen_by_2", subject.train[:REF_SHOTS])):
+        views = unseen_views(subject.eval, train)
+        if views:
+            u = torch.tensor(views, device=device)
+            metrics[key] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
+            metrics[key]["views"] = views
     out_dir = Path(cfg.out_dir) if cfg.out_dir else run / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
     grid = image_grid(pred.cpu(), ev["rgb"].cpu())
