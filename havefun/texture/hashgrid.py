@@ -179,12 +179,6 @@ def _levels_per_thread(device: torch.device, n_levels: int) -> int:
     return n_levels if lpt is None else max(1, min(int(lpt), n_levels))
 
 
-def _desc(t: torch.Tensor):
-    # a low-level Warp array descriptor of a contiguous tensor (cheaper than a wp.array per call);
-    # the caller keeps ``t`` alive over the launch (on CUDA torch's allocator orders reuse by stream)
-    return _warp.wp.from_torch(t, return_ctype=True)
-
-
 def _launch(kernel, x, n_levels, inputs) -> None:
     lpt = _levels_per_thread(x.device, n_levels)
     _warp.launch(
@@ -205,7 +199,7 @@ def _launch_fwd(x, table, res_t, strides_t):
     if n == 0:
         return out
     kernel = FWD_KERNELS[_warp.wp.float32 if x.dtype == torch.float32 else _warp.wp.float64]
-    _launch(kernel, x, n_levels, [_desc(x), _desc(table), _desc(res_t), _desc(strides_t), _desc(out)])
+    _launch(kernel, x, n_levels, [_warp.arr(x), _warp.arr(table), _warp.arr(res_t), _warp.arr(strides_t), _warp.arr(out)])
     return out
 
 
@@ -222,8 +216,8 @@ def _launch_bwd(x, table, res_t, strides_t, grad_out, need_x: bool, need_table: 
     gt = grad_table if need_table else table.new_zeros(1, 1, 1)
     gx = grad_x if need_x else x.new_zeros(1, 3)
     kernel = BWD_KERNELS[_warp.wp.float32 if x.dtype == torch.float32 else _warp.wp.float64]
-    inputs = [_desc(x), _desc(table), _desc(res_t), _desc(strides_t), _desc(grad_out)]
-    _launch(kernel, x, n_levels, [*inputs, int(need_table), int(need_x), _desc(gt), _desc(gx)])
+    inputs = [_warp.arr(x), _warp.arr(table), _warp.arr(res_t), _warp.arr(strides_t), _warp.arr(grad_out)]
+    _launch(kernel, x, n_levels, [*inputs, int(need_table), int(need_x), _warp.arr(gt), _warp.arr(gx)])
     return grad_x, grad_table
 
 
