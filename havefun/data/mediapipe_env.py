@@ -31,12 +31,13 @@ import fcntl
 import hashlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Optional
+
+from havefun.io.atomic import atomic_dir
 
 __all__ = [
     "MEDIAPIPE_VERSION",
@@ -145,12 +146,11 @@ def ensure_env(force: bool = False, quiet: bool = True, timeout: float = 900.0) 
         if not force and env_is_ready(root):
             return env_python(root)
         t0 = time.time()
-        tmp = root.with_name(f".{root.name}.{os.getpid()}.tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
         if not quiet:
             print(f"[mediapipe-env] creating {root} (mediapipe {MEDIAPIPE_VERSION})", file=sys.stderr)
         base = getattr(sys, "_base_executable", None) or sys.executable
-        try:
+        # built in a temporary folder beside it, then swapped in (a failed build leaves the old one)
+        with atomic_dir(root) as tmp:
             _run([base, "-m", "venv", str(tmp)], "python -m venv", 300)
             py = str(env_python(tmp))
             pip = [py, "-m", "pip", "install", "--disable-pip-version-check", "--no-input", "-q"]
@@ -161,15 +161,6 @@ def ensure_env(force: bool = False, quiet: bool = True, timeout: float = 900.0) 
                  "importing mediapipe in the new environment", 300)
             (tmp / _MARKER).write_text(json.dumps({**_spec(), "spec_hash": _spec_hash(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
                                                    "seconds": round(time.time() - t0, 1)}, indent=2) + "\n")
-            if root.exists():
-                old = root.with_name(f".{root.name}.{os.getpid()}.old")
-                os.replace(root, old)
-                os.replace(tmp, root)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, root)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
         if not quiet:
             print(f"[mediapipe-env] ready in {time.time() - t0:.1f} s: {env_python(root)}", file=sys.stderr)
     return env_python(root)
