@@ -428,6 +428,17 @@ def _side_map(side_l: str, side_r: str, pairs: dict) -> dict:
 
 _TOES = tuple(f"toe{i}-1.{{A}}" for i in range(1, 6))
 _TRUNK = {"Hips": ("root",), "Neck": ("neck01",), "Head": ("head",)}
+# the limbs both mocap skeletons name alike ({S}: the BVH side prefix, {A}: Anny's side suffix)
+_LIMBS = {
+    "{S}Shoulder": "clavicle.{A}",
+    "{S}Arm": "upperarm01.{A}",
+    "{S}ForeArm": "lowerarm01.{A}",
+    "{S}Hand": "wrist.{A}",
+    "{S}UpLeg": "upperleg01.{A}",
+    "{S}Leg": "lowerleg01.{A}",
+    "{S}Foot": "foot.{A}",
+    "{S}ToeBase": _TOES,
+}
 
 CMU_MAP = JointMap(
     "cmu",
@@ -440,16 +451,7 @@ CMU_MAP = JointMap(
         **_side_map(
             "Left",
             "Right",
-            {
-                "{S}Shoulder": "clavicle.{A}",
-                "{S}Arm": "upperarm01.{A}",
-                "{S}ForeArm": "lowerarm01.{A}",
-                "{S}Hand": "wrist.{A}",
-                "{S}UpLeg": "upperleg01.{A}",
-                "{S}Leg": "lowerleg01.{A}",
-                "{S}Foot": "foot.{A}",
-                "{S}ToeBase": _TOES,
-            },
+            _LIMBS,
         ),
         "LHipJoint": ("pelvis.L",),
         "RHipJoint": ("pelvis.R",),
@@ -476,17 +478,7 @@ MIXAMO_MAP = JointMap(
         **_side_map(
             "Left",
             "Right",
-            {
-                "{S}Shoulder": "clavicle.{A}",
-                "{S}Arm": "upperarm01.{A}",
-                "{S}ForeArm": "lowerarm01.{A}",
-                "{S}Hand": "wrist.{A}",
-                "{S}UpLeg": "upperleg01.{A}",
-                "{S}Leg": "lowerleg01.{A}",
-                "{S}Foot": "foot.{A}",
-                "{S}ToeBase": _TOES,
-                **_MIXAMO_FINGERS,
-            },
+            {**_LIMBS, **_MIXAMO_FINGERS},
         ),
     },
     optional=frozenset(
