@@ -9,7 +9,7 @@ dependencies:
   - pip:
       - "torch>=2.4"
       - "numpy>=1.26"
-      - "warp-lang>=1.19,<2"
+      - "warp-lang>=1.20.1,<1.21"
       - "anny>=0.6.2,<0.7"
       - "roma>=1.5"
       - "trimesh>=4.0"
