@@ -274,6 +274,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     bar = tqdm(range(start, iters), initial=start, total=iters, disable=not cfg.progress, desc="reconstruct", file=sys.stderr)
     last_good = start
     step = start
+    nonfinite, last_checked = None, start - 1
     for step in bar:
         if cfg.stop_after is not None and step >= cfg.stop_after:
             break
@@ -296,11 +297,19 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         if guidance is not None and cfg.guidance.active_at(step):
             terms["sds"] = guidance.step(avatar, mesh, tgt, step, iters, gen)
         total = sum(terms.values())
-        if not torch.isfinite(total):
-            bad = [k for k, v in terms.items() if not torch.isfinite(v)]
-            raise ReconstructionError(
-                f"non-finite loss at iteration {step} (terms {bad}); the last good checkpoint is {ckpt_path if ckpt_path.exists() else 'none yet'}"
-            )
+        # the NaN guard reads the device: every step on the CPU; on CUDA a flag accumulates on the
+        # device and is read where the loop waits anyway (logging) and before every checkpoint
+        finite = torch.isfinite(total)
+        nonfinite = ~finite if nonfinite is None else nonfinite | ~finite
+        if device.type != "cuda" or step % cfg.optim.log_every == 0 or step == iters - 1 or (step + 1) % cfg.optim.checkpoint_every == 0:
+            if bool(nonfinite):
+                bad = [k for k, v in terms.items() if not torch.isfinite(v)]
+                where = f"iteration {step}" if device.type != "cuda" else f"an iteration in ({last_checked}, {step}]"
+                raise ReconstructionError(
+                    f"non-finite loss at {where} (terms {bad or 'of an earlier iteration'}); the last good checkpoint is "
+                    f"{ckpt_path if ckpt_path.exists() else 'none yet'}"
+                )
+            last_checked = step
         opt.zero_grad(set_to_none=True)
         total.backward()
         opt.step()

@@ -61,8 +61,24 @@ def quoted(overrides):
     return " ".join(f"'{o}'" for o in overrides)
 
 
+def guidance_backend():
+    """config["guidance"]["backend"]: none | own | zero123 (a zero123 config names its checkpoint folder)."""
+    g = config.get("guidance") or {}
+    backend = g.get("backend", "none")
+    if backend == "zero123" and not g.get("checkpoint"):
+        raise ValueError("guidance: {backend: zero123} needs checkpoint: FOLDER (a Zero123 checkpoint in the diffusers layout, docs/GUIDANCE.md)")
+    return backend
+
+
 def guidance_on():
-    return config.get("guidance", {}).get("backend", "none") != "none"
+    return guidance_backend() != "none"
+
+
+def prior_path(kind):
+    """The prior a guided run of ``kind`` distils: the trained own prior, or the Zero123 folder."""
+    if guidance_backend() == "zero123":
+        return os.path.normpath(config["guidance"]["checkpoint"])
+    return f"results/prior/{kind}/prior.pt"
 
 
 def variant_sds(variant):
@@ -80,7 +96,8 @@ def uses_prior(wildcards):
         return False
     if not guidance_on():
         raise ValueError(
-            f"variant {wildcards.variant!r} of {wildcards.subject} needs the prior: set guidance: {{backend: own}} in the config"
+            f"variant {wildcards.variant!r} of {wildcards.subject} needs the prior: set guidance: {{backend: own}} "
+            "(or {backend: zero123, checkpoint: FOLDER}) in the config"
         )
     return True
 
@@ -97,7 +114,7 @@ def reconstruct_overrides(wildcards):
         f"tag={wildcards.variant}",
     ]
     if uses_prior(wildcards):
-        ov += ["guidance=own", f"guidance.checkpoint=results/prior/{kind}/prior.pt"]
+        ov += [f"guidance={guidance_backend()}", f"guidance.checkpoint={prior_path(kind)}"]
     ov += variant_overrides(wildcards.variant)
     ov += model_overrides()
     ov += list(config.get("reconstruct_overrides", []))
@@ -106,7 +123,7 @@ def reconstruct_overrides(wildcards):
 
 def prior_input(wildcards):
     if uses_prior(wildcards):
-        return f"results/prior/{subject_kind(wildcards.subject)}/prior.pt"
+        return prior_path(subject_kind(wildcards.subject))
     return []
 
 

@@ -20,7 +20,7 @@ baseline_shots: [4]        # shots at which the baselines run (paper-style compa
 animate_shots: [4]         # drive and export the 4-shot HaveFun avatars
 animate_overrides: ["resolution=128", "frame_step=2", "turntable_frames=36"]
 guidance:
-  backend: none            # none | own (train the project's prior on the prior split)
+  backend: none            # none | own (train the project's prior on the prior split) | zero123 (+ checkpoint: FOLDER)
 tables:
   comparison: true
   ablation_sds: false      # need guidance.backend: own

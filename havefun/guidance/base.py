@@ -45,6 +45,7 @@ __all__ = [
     "score_distillation",
     "to_bchw",
     "autocast_dtype",
+    "to_device_async",
     "GraphedForward",
     "make_prior",
     "WEIGHTINGS",
@@ -134,7 +135,8 @@ class GuidanceConfig:
         azimuth_min_deg, azimuth_max_deg: novel-view azimuths (degrees); absolute, or offsets from
             the reference view's azimuth when ``azimuth_relative``.
         radius_jitter: novel-view radius = reference radius × (1 + U(-jitter, jitter)).
-        delta_radius_scale: multiplies ``ΔR[3]`` (e.g. metres → Zero123's Objaverse units).
+        delta_radius_scale: multiplies ``ΔR[3]`` on top of the prior's own unit (``prior.radius_unit``:
+            Zero123's ≈ 1.40, docs/GUIDANCE.md); 1 = the prior's convention.
         precision: ``"auto"`` (fp16 autocast on CUDA, fp32 on CPU), ``"fp32"``, ``"fp16"``, ``"bf16"``.
         cuda_graph: replay the prior's forward from a captured CUDA graph (CUDA only).
     """
@@ -247,8 +249,8 @@ def relative_view(
     degrees from world +Y, ``azimuth`` degrees about +Y from +Z towards +X, ``radius`` in metres),
     scalars or ``[N]`` (broadcast). ``Δpolar = radians(novel_polar - ref_polar)`` (positive = the
     novel camera is lower), ``Δaz = radians(novel_az - ref_az)``; ``Δradius = (novel_r - ref_r) ×
-    radius_scale`` (``radius_mode="absolute"``, Zero123's) or ``(novel_r / ref_r - 1) ×
-    radius_scale`` (``"relative"``, the project's own prior).
+    radius_scale`` (``radius_mode="absolute"``) or ``(novel_r / ref_r - 1) ×
+    radius_scale`` (``"relative"``: both backends, with ``radius_scale = prior.radius_unit`` for Zero123).
     """
     if radius_mode not in ("absolute", "relative"):
         raise ValueError(f"relative_view(): radius_mode must be 'absolute' or 'relative', got {radius_mode!r}")
@@ -340,6 +342,15 @@ def to_bchw(rgb: torch.Tensor, size: int, fn: str, arg: str = "render_rgb") -> t
     return x * 2.0 - 1.0
 
 
+def to_device_async(x: torch.Tensor, device) -> torch.Tensor:
+    """``x`` on ``device``; a CPU tensor goes to a CUDA device through pinned memory without blocking
+    the host (a pageable copy would wait for every queued kernel: a synchronisation per step)."""
+    device = torch.device(device)
+    if device.type == "cuda" and x.device.type == "cpu":
+        return x.pin_memory().to(device, non_blocking=True)
+    return x.to(device)
+
+
 def autocast_dtype(precision: str, device: torch.device) -> Optional[torch.dtype]:
     """The autocast dtype for ``precision`` on ``device`` (None = run in fp32). CUDA only."""
     if device.type != "cuda" or precision == "fp32":
@@ -410,13 +421,14 @@ def score_distillation(
     dev = z.device
     if t is None:
         t = sample_timesteps(N, t_range, T, generator)
-    t = t.to(dev).long()
+    # validated where it was drawn (the CPU generator: no device read), then sent without blocking
     if t.shape != (N,) or bool((t < 0).any()) or bool((t >= T).any()):
         raise ValueError(f"score_distillation(): t must be int [N={N}] in [0, {T}), got {tuple(t.shape)}")
+    t = to_device_async(t.long(), dev)
     if noise is None:
         gdev = generator.device if generator is not None else torch.device("cpu")
         noise = torch.randn(z.shape, generator=generator, device=gdev, dtype=torch.float32)
-    noise = noise.to(dev, torch.float32)
+    noise = to_device_async(noise.float(), dev)
     a_t = alphas_cumprod.to(dev, torch.float32)[t]  # [N]
     zf = z.float()
     with torch.no_grad():

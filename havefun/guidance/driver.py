@@ -8,6 +8,15 @@ returned loss is ``λ_sds · L_sds`` (its gradient is ``λ_sds · w(t)(ε̂ − 
 
 Reference viewpoints are measured from the cameras themselves (their position relative to the
 subject's centre), so real photos without a stored view work as the benchmarks do.
+
+A prior whose references are re-framed (Zero123: :func:`~havefun.guidance.zero123.recenter_reference`,
+``cond.frame_scale``) gets novel views framed the same way (focal length × that reference's
+``frame_scale``), and ``Δradius`` in its units (``prior.radius_unit``, times
+``guidance.delta_radius_scale``).
+
+No host synchronisation per step: the views, timesteps and noise come from the run's CPU generator
+and the fixed reference data are kept on the CPU, so the few numbers go to the device through pinned
+memory without waiting for it.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ from typing import Optional
 
 import torch
 
-from havefun.guidance.base import GuidanceConfig, default_lambda_sds, make_prior, relative_view, sample_novel_views
+from havefun.guidance.base import GuidanceConfig, default_lambda_sds, make_prior, relative_view, sample_novel_views, to_device_async
 
 __all__ = ["SDSDriver", "reference_views"]
 
@@ -48,9 +57,18 @@ class SDSDriver:
         self.prior = make_prior(self.gcfg, self.device)
         shots = int(cfg.data.shots)
         self.lambda_sds = float(self.gcfg.lambda_sds) if self.gcfg.lambda_sds is not None else default_lambda_sds(shots)
-        self.cond = self.prior.encode_reference(tgt["rgb"])
+        if getattr(self.prior, "reframes_reference", False) and tgt.get("mask") is not None:
+            self.cond = self.prior.encode_reference(tgt["rgb"], mask=tgt["mask"])  # re-framed as the prior expects
+        else:
+            self.cond = self.prior.encode_reference(tgt["rgb"])
+        fs = getattr(self.cond, "frame_scale", None)
+        self.frame_scale = fs.detach().float().cpu() if fs is not None else torch.ones(len(tgt["cameras"]))
+        self.radius_scale = float(self.gcfg.delta_radius_scale) * float(getattr(self.prior, "radius_unit", 1.0) or 1.0)
         self.resolution = int(self.gcfg.resolution or self.prior.resolution)
         self._centres: Optional[torch.Tensor] = None  # per image: the posed model's box centre
+        self._ref: Optional[torch.Tensor] = None  # [N, 3] reference views (CPU), fixed for the run
+        cams = tgt["cameras"]
+        self._fov = 2.0 * math.degrees(math.atan(0.5 * cams.height / float(cams.K[0, 1, 1])))
 
     def _centres_of(self, avatar, mesh, tgt) -> torch.Tensor:
         """Per image, the box centre of the parametric model posed as in that image: a function of
@@ -66,24 +84,32 @@ class SDSDriver:
 
     def step(self, avatar, mesh, tgt: dict, step: int, total: int, gen: torch.Generator) -> torch.Tensor:
         """``λ_sds · L_sds`` for this iteration (a scalar with the SDS gradient)."""
+        from dataclasses import replace
+
         from havefun.render import Cameras, cameras_from_spherical
 
         if self.lambda_sds == 0.0:
             return torch.zeros((), device=self.device)
         cams = tgt["cameras"]
-        centres = self._centres_of(avatar, mesh, tgt)
-        ref = reference_views(cams, centres)
-        polar, azim, radius = sample_novel_views(ref.cpu(), None, gen, self.gcfg)
-        fov = 2.0 * math.degrees(math.atan(0.5 * cams.height / float(cams.K[0, 1, 1])))
+        if self._ref is None:  # once: a function of the data alone (the only device reads of the run)
+            centres = self._centres_of(avatar, mesh, tgt)
+            self._ref = reference_views(cams, centres).detach().cpu()
+            self._centres_cpu = centres.detach().cpu()
+        ref, centres = self._ref, self._centres_cpu
+        polar, azim, radius = sample_novel_views(ref, None, gen, self.gcfg)
+        half = math.tan(math.radians(self._fov) / 2.0)
         novel = []
-        for i in range(len(cams)):
+        for i in range(len(cams)):  # the reference's framing: focal length x frame_scale
+            fov_i = 2.0 * math.degrees(math.atan(half / float(self.frame_scale[i])))
             novel.append(cameras_from_spherical(float(polar[i]), float(azim[i]), float(radius[i]), target=tuple(centres[i].tolist()),
-                                                fov_y_deg=fov, width=self.resolution, height=self.resolution,
+                                                fov_y_deg=fov_i, width=self.resolution, height=self.resolution,
                                                 near=cams.near, far=cams.far))
-        ncams = Cameras.cat(novel).to(self.device)  # one novel view per reference, in its pose
+        nc = Cameras.cat(novel)  # one novel view per reference, in its pose
+        ncams = replace(nc, K=to_device_async(nc.K, self.device), w2c=to_device_async(nc.w2c, self.device))
         out = avatar.render(ncams, tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
         dv = relative_view(ref[:, 0], ref[:, 1], ref[:, 2], polar, azim, radius, radius_mode=self.prior.radius_mode,
-                           radius_scale=self.gcfg.delta_radius_scale, device=self.device)
+                           radius_scale=self.radius_scale)
+        dv = to_device_async(dv, self.device)
         # t and ε come from the run's (CPU) generator on every device, so a run, and its resume from a
         # checkpoint, draw the same noise; the few numbers travel to the device
         res = self.prior.sds(out.rgb, self.cond, dv, t_range=self.gcfg.t_range_at(step, total),

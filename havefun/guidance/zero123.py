@@ -24,12 +24,28 @@ Conditioning (as Zero123's ``ldm`` code and the diffusers ``Zero1to3StableDiffus
 * unconditional rows for classifier-free guidance: the context is zeroed *after* the projection
   and the concat latent is zeroed (threestudio's ``zero123_guidance.py``).
 
+Framing and camera units (Zero123's ``ldm/util.py`` ``load_and_preprocess`` and its Objaverse renders):
+
+* the reference is **re-centred and scaled** as Zero123 expects (:func:`recenter_reference`, when
+  ``encode_reference`` gets the masks): the foreground's bounding box is centred and its longer side
+  scaled to :data:`ZERO123_FOREGROUND` = 200/256 of a 256² frame, on a white background. The
+  magnification ``frame_scale`` (per reference) is kept in the cond, so the novel views of that
+  reference are rendered with the same framing (focal length × ``frame_scale``, camera aimed at the
+  subject's centre; :class:`havefun.guidance.driver.SDSDriver`);
+* ``Δradius`` is in Zero123's units, not metres: Zero123 was trained on objects normalised to a unit
+  box, seen from 1.5–2.2 units with a 49.1° field of view (Blender lens 35 mm on a 32 mm sensor). A
+  unit object fills 200/256 of that frame at :data:`ZERO123_REF_RADIUS` ≈ 1.40 units, which is
+  therefore the re-centred reference's distance; a novel camera at ``r_novel`` metres is at
+  ``1.40 · r_novel / r_ref`` units, so ``Δradius = 1.40 · (r_novel / r_ref − 1)``
+  (:attr:`Zero123Prior.radius_mode` ``"relative"``, :attr:`Zero123Prior.radius_unit` 1.40).
+
 ``diffusers`` and ``transformers`` are imported lazily (only this backend needs them).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Union
@@ -38,7 +54,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from havefun.guidance.base import GraphedForward, autocast_dtype, score_distillation, to_bchw
+from havefun.guidance.base import GraphedForward, autocast_dtype, score_distillation, to_bchw, to_device_async
 
 __all__ = [
     "Zero123Cond",
@@ -49,10 +65,22 @@ __all__ = [
     "ZERO123_SUBFOLDERS",
     "CLIP_MEAN",
     "CLIP_STD",
+    "ZERO123_FOREGROUND",
+    "ZERO123_FOV_DEG",
+    "ZERO123_REF_RADIUS",
+    "recenter_reference",
 ]
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
+
+#: the foreground's longer side as a fraction of the frame (Zero123's preprocessing: fitted into 200 px of 256)
+ZERO123_FOREGROUND = 200.0 / 256.0
+#: the field of view of Zero123's Objaverse renders (Blender: lens 35 mm, sensor width 32 mm)
+ZERO123_FOV_DEG = 2.0 * math.degrees(math.atan(16.0 / 35.0))
+#: the camera distance (Zero123 units: the object normalised to a unit box) at which a unit object
+#: fills ZERO123_FOREGROUND of the frame: the distance a re-centred reference corresponds to
+ZERO123_REF_RADIUS = 1.0 / (2.0 * ZERO123_FOREGROUND * math.tan(math.radians(ZERO123_FOV_DEG) / 2.0))
 
 # subfolder -> (required, [alternatives of the files it must hold, each alternative a tuple of names])
 ZERO123_SUBFOLDERS = {
@@ -128,13 +156,65 @@ def _load_cc_projection(file: Path) -> nn.Linear:
     return lin
 
 
+def recenter_reference(rgb: torch.Tensor, mask: torch.Tensor, size: int = 256,
+                       fraction: float = ZERO123_FOREGROUND, threshold: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frame references as Zero123 expects: ``(out [N, size, size, 3], frame_scale [N])``.
+
+    ``rgb [N, H, W, 3]`` in ``[0, 1]`` (square), ``mask [N, H, W(, 1)]`` in ``[0, 1]``. The bounding box of
+    ``mask > threshold`` is centred and its longer side scaled to ``fraction · size``; the subject is
+    composited on white (``rgb · m + 1 − m``, resampled premultiplied). ``frame_scale = fraction · W / L``
+    (``L`` the box's longer side in pixels): how much larger the subject appears, relative to the frame,
+    than in the input; 1 for an image with an empty mask (left as it is).
+    """
+    if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.shape[1] != rgb.shape[2]:
+        raise ValueError(f"recenter_reference(): rgb must be square [N, H, W, 3], got {tuple(rgb.shape)}")
+    m = mask[..., 0] if mask.ndim == 4 else mask
+    if m.shape != rgb.shape[:3]:
+        raise ValueError(f"recenter_reference(): mask must be [N, H, W(, 1)] like rgb {tuple(rgb.shape[:3])}, got {tuple(mask.shape)}")
+    N, H, W = m.shape
+    fg = m > threshold
+    ys = torch.arange(H, device=m.device, dtype=torch.float32)
+    xs = torch.arange(W, device=m.device, dtype=torch.float32)
+    big = float(max(H, W)) * 4
+    rows, cols = fg.any(2), fg.any(1)  # [N, H], [N, W]
+    y0 = torch.where(rows, ys, big).amin(1)
+    y1 = torch.where(rows, ys, -big).amax(1) + 1
+    x0 = torch.where(cols, xs, big).amin(1)
+    x1 = torch.where(cols, xs, -big).amax(1) + 1
+    empty = ~rows.any(1)
+    L = torch.maximum(x1 - x0, y1 - y0)
+    cx = torch.where(empty, W / 2.0, (x0 + x1) / 2)
+    cy = torch.where(empty, H / 2.0, (y0 + y1) / 2)
+    half = torch.where(empty, W / 2.0, L / (2.0 * fraction))  # source half-width shown by the output (pixels)
+    scale = (W / 2.0) / half
+    # output normalised coords u in [-1, 1] -> source normalised coords (align_corners=False)
+    theta = torch.zeros(N, 2, 3, device=m.device, dtype=torch.float32)
+    theta[:, 0, 0] = half / (W / 2.0)
+    theta[:, 1, 1] = half / (H / 2.0)
+    theta[:, 0, 2] = cx / (W / 2.0) - 1.0
+    theta[:, 1, 2] = cy / (H / 2.0) - 1.0
+    mf = m.float().clamp(0, 1)[:, None]
+    src = torch.cat([rgb.permute(0, 3, 1, 2).float() * mf, mf], 1)  # premultiplied
+    step = float((half * 2 / size).max())  # source pixels per output pixel
+    if step > 1.0:  # shrink first (antialiased), so the resampling does not alias
+        s = max(int(round(W / step)), size // 4, 1)
+        src = F.interpolate(src, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+    grid = F.affine_grid(theta, (N, 4, size, size), align_corners=False)
+    out = F.grid_sample(src, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    rgb_out = (out[:, :3] + (1.0 - out[:, 3:4])).clamp(0, 1)
+    return rgb_out.permute(0, 2, 3, 1).contiguous(), scale
+
+
 @dataclass
 class Zero123Cond:
-    """Encoded references: ``clip_embed [N, 1, D]`` (CLIP image embeds) and ``ref_latent [N, 4, h, w]``
-    (VAE posterior mode, unscaled). Index it (``cond[idx]``) to pair renders with references."""
+    """Encoded references: ``clip_embed [N, 1, D]`` (CLIP image embeds), ``ref_latent [N, 4, h, w]``
+    (VAE posterior mode, unscaled) and ``frame_scale [N]`` (the re-centring's magnification, 1 when the
+    references were not re-centred; :func:`recenter_reference`). Index it (``cond[idx]``) to pair
+    renders with references."""
 
     clip_embed: torch.Tensor
     ref_latent: torch.Tensor
+    frame_scale: Optional[torch.Tensor] = None
 
     def __len__(self) -> int:
         return self.clip_embed.shape[0]
@@ -142,7 +222,8 @@ class Zero123Cond:
     def __getitem__(self, idx) -> "Zero123Cond":
         if not isinstance(idx, slice):
             idx = torch.as_tensor(idx, dtype=torch.long, device=self.clip_embed.device).reshape(-1)
-        return Zero123Cond(self.clip_embed[idx], self.ref_latent[idx])
+        fs = None if self.frame_scale is None else self.frame_scale[idx.to(self.frame_scale.device) if torch.is_tensor(idx) else idx]
+        return Zero123Cond(self.clip_embed[idx], self.ref_latent[idx], fs)
 
 
 class Zero123Prior(nn.Module):
@@ -161,7 +242,9 @@ class Zero123Prior(nn.Module):
         latent_sample: encode the render with the posterior sample (threestudio) or its mode.
     """
 
-    radius_mode = "absolute"
+    radius_mode = "relative"
+    reframes_reference = True  # encode_reference(rgb, mask) re-centres and scales as Zero123 expects
+    radius_unit = ZERO123_REF_RADIUS  # Δradius = radius_unit · (r_novel / r_ref − 1): Zero123's units (module docstring)
 
     def __init__(self, unet, vae, image_encoder, cc_projection: nn.Linear, alphas_cumprod: torch.Tensor, *,
                  clip_mean=CLIP_MEAN, clip_std=CLIP_STD, clip_size: Optional[int] = None, precision: str = "auto",
@@ -259,15 +342,24 @@ class Zero123Prior(nn.Module):
 
     # -------------------------------------------------------------------------------- encoders
     @torch.no_grad()
-    def encode_reference(self, ref_rgb: torch.Tensor) -> Zero123Cond:
-        """CLIP embeddings and VAE latents of the references ``[N, H, W, 3]`` in ``[0, 1]`` (once per run)."""
+    def encode_reference(self, ref_rgb: torch.Tensor, mask: Optional[torch.Tensor] = None) -> Zero123Cond:
+        """CLIP embeddings and VAE latents of the references ``[N, H, W, 3]`` in ``[0, 1]`` (once per run).
+
+        With ``mask [N, H, W(, 1)]`` the references are first re-centred and scaled as Zero123 expects
+        (:func:`recenter_reference`; ``cond.frame_scale`` says by how much); without, they are used as given.
+        """
+        frame_scale = torch.ones(ref_rgb.shape[0]) if isinstance(ref_rgb, torch.Tensor) and ref_rgb.ndim == 4 else None
+        if mask is not None:
+            _check_image(ref_rgb, "Zero123Prior.encode_reference()", "ref_rgb")
+            ref_rgb, frame_scale = recenter_reference(ref_rgb.to(self.device), mask.to(self.device), self.resolution)
         x = to_bchw(ref_rgb.to(self.device), self.resolution, "Zero123Prior.encode_reference()", "ref_rgb")
         with self._autocast():
             clip_in = F.interpolate(x, size=(self.clip_size, self.clip_size), mode="bicubic", align_corners=True)
             clip_in = ((clip_in + 1.0) / 2.0 - self.clip_mean) / self.clip_std
             embed = self.image_encoder(pixel_values=clip_in.to(self._dtype(self.image_encoder))).image_embeds
             lat = self.vae.encode(x.to(self._dtype(self.vae))).latent_dist.mode()
-        return Zero123Cond(clip_embed=embed.float()[:, None, :], ref_latent=lat.float())
+        return Zero123Cond(clip_embed=embed.float()[:, None, :], ref_latent=lat.float(),
+                           frame_scale=frame_scale.float().cpu() if frame_scale is not None else None)
 
     @staticmethod
     def _dtype(module: nn.Module) -> torch.dtype:
@@ -280,7 +372,7 @@ class Zero123Prior(nn.Module):
             dist = self.vae.encode(x.to(self._dtype(self.vae))).latent_dist
             if self.latent_sample:
                 gdev = generator.device if generator is not None else torch.device("cpu")
-                eps = torch.randn(dist.mean.shape, generator=generator, device=gdev).to(dist.mean.device, dist.mean.dtype)
+                eps = to_device_async(torch.randn(dist.mean.shape, generator=generator, device=gdev), dist.mean.device).to(dist.mean.dtype)
                 lat = dist.mean + dist.std * eps
             else:
                 lat = dist.mode()
@@ -330,6 +422,11 @@ class Zero123Prior(nn.Module):
         return out
 
 
+def _check_image(rgb, fn: str, arg: str) -> None:
+    if not isinstance(rgb, torch.Tensor) or rgb.ndim != 4 or rgb.shape[-1] != 3:
+        raise ValueError(f"{fn}: {arg} must be [N, H, W, 3], got {tuple(getattr(rgb, 'shape', ())) or type(rgb).__name__}")
+
+
 def _check_sds_args(render_rgb: torch.Tensor, n_cond: int, delta_view: torch.Tensor, fn: str) -> int:
     if not isinstance(render_rgb, torch.Tensor) or render_rgb.ndim != 4:
         raise ValueError(f"{fn}: render_rgb must be [N, H, W, 3], got {getattr(render_rgb, 'shape', type(render_rgb))}")
@@ -339,8 +436,8 @@ def _check_sds_args(render_rgb: torch.Tensor, n_cond: int, delta_view: torch.Ten
     if not isinstance(delta_view, torch.Tensor) or delta_view.shape != (N, 4):
         raise ValueError(f"{fn}: delta_view must be [N={N}, 4] (Δpolar, sin Δaz, cos Δaz, Δradius), got "
                          f"{tuple(delta_view.shape) if isinstance(delta_view, torch.Tensor) else type(delta_view).__name__}")
-    if not bool(torch.isfinite(delta_view).all()):
-        raise ValueError(f"{fn}: delta_view must be finite")
+    if delta_view.device.type == "cpu" and not bool(torch.isfinite(delta_view).all()):  # (no device read per step:
+        raise ValueError(f"{fn}: delta_view must be finite")                            # relative_view checks first)
     return N
 
 

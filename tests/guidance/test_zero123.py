@@ -141,3 +141,143 @@ def test_missing_parts_are_named(tiny_ckpt, tmp_path):
     shutil.copytree(tiny_ckpt, optional)
     shutil.rmtree(optional / "feature_extractor")
     assert check_zero123_layout(optional)["feature_extractor"] is None
+
+
+# ------------------------------------------------------------------------------------------ Zero123's framing and units
+def _box_image(H=64, box=(8, 30, 12, 22), colour=(1.0, 0.0, 0.0)):
+    """A white image with a coloured box (rows y0:y1, cols x0:x1) and its mask."""
+    y0, y1, x0, x1 = box
+    rgb = torch.ones(1, H, H, 3)
+    mask = torch.zeros(1, H, H, 1)
+    rgb[0, y0:y1, x0:x1] = torch.tensor(colour)
+    mask[0, y0:y1, x0:x1] = 1.0
+    return rgb, mask
+
+
+def _fg_box(img, thr=0.5):
+    fg = (img[0] < thr).any(-1)  # not white
+    ys, xs = torch.nonzero(fg, as_tuple=True)
+    return ys.min().item(), ys.max().item() + 1, xs.min().item(), xs.max().item() + 1
+
+
+def test_recenter_reference_frames_like_zero123():
+    """The foreground's box is centred, its longer side 200/256 of the frame, on white (Zero123's
+    load_and_preprocess); frame_scale is the magnification relative to the frame."""
+    from havefun.guidance.zero123 import ZERO123_FOREGROUND, recenter_reference
+
+    rgb, mask = _box_image(64, box=(8, 30, 12, 22))  # 22 tall, 10 wide, off centre
+    out, scale = recenter_reference(rgb, mask, size=128)
+    assert out.shape == (1, 128, 128, 3)
+    y0, y1, x0, x1 = _fg_box(out)
+    assert abs((y1 - y0) - ZERO123_FOREGROUND * 128) <= 2 and abs((x1 - x0) - 10 / 22 * ZERO123_FOREGROUND * 128) <= 2
+    assert abs((y0 + y1) / 2 - 64) <= 1 and abs((x0 + x1) / 2 - 64) <= 1
+    assert torch.allclose(out[0, :4], torch.ones(4, 128, 3))  # white background
+    assert out[0, 64, 64].tolist() == pytest.approx([1.0, 0.0, 0.0], abs=1e-3)
+    assert scale.tolist() == pytest.approx([ZERO123_FOREGROUND * 64 / 22])
+    # an empty mask leaves the image as it is
+    out2, scale2 = recenter_reference(rgb, torch.zeros_like(mask), size=64)
+    assert scale2.tolist() == [1.0]
+    with pytest.raises(ValueError, match="mask must be"):
+        recenter_reference(rgb, mask[:, :32])
+
+
+def test_reference_encoding_with_masks_is_recentred(tiny_prior):
+    from havefun.guidance.zero123 import recenter_reference
+
+    rgb, mask = _box_image(64)
+    rgb2, mask2 = _box_image(64, box=(20, 40, 20, 50), colour=(0.0, 0.3, 1.0))
+    rgb, mask = torch.cat([rgb, rgb2]), torch.cat([mask, mask2])
+    cond = tiny_prior.encode_reference(rgb, mask=mask)
+    framed, scale = recenter_reference(rgb, mask, tiny_prior.resolution)
+    ref = tiny_prior.encode_reference(framed)
+    torch.testing.assert_close(cond.ref_latent, ref.ref_latent)
+    torch.testing.assert_close(cond.clip_embed, ref.clip_embed)
+    torch.testing.assert_close(cond.frame_scale, scale)
+    assert ref.frame_scale.tolist() == [1.0, 1.0]  # not re-centred: no magnification
+    torch.testing.assert_close(cond[[1]].frame_scale, scale[1:])
+
+
+def test_delta_radius_is_in_zero123_units(tiny_prior):
+    """ΔR = (Δpolar, sin Δaz, cos Δaz, Δradius) with Δradius = 1.40 (r_novel / r_ref - 1): the
+    re-centred reference sits at 1.40 Zero123 units (a unit object filling 200/256 of a 49.1° view)."""
+    import math
+
+    from havefun.guidance.zero123 import ZERO123_FOV_DEG, ZERO123_REF_RADIUS
+
+    assert ZERO123_FOV_DEG == pytest.approx(49.13, abs=0.01)
+    assert ZERO123_REF_RADIUS == pytest.approx(1.400, abs=1e-3)
+    assert tiny_prior.radius_mode == "relative" and tiny_prior.radius_unit == ZERO123_REF_RADIUS
+    dv = relative_view(90.0, 30.0, 3.0, 80.0, 75.0, 3.3, radius_mode=tiny_prior.radius_mode, radius_scale=tiny_prior.radius_unit)
+    assert dv[0].tolist() == pytest.approx([math.radians(-10.0), math.sin(math.radians(45.0)), math.cos(math.radians(45.0)),
+                                            ZERO123_REF_RADIUS * 0.1], abs=1e-6)
+
+
+def test_zero123_in_the_reconstruction_loop(tiny_ckpt, tmp_path, monkeypatch):
+    """guidance=zero123 with a checkpoint folder: the references are re-framed, each novel view is
+    rendered with its reference's framing (focal × frame_scale) and SDS enters the loss."""
+    import csv
+    import math
+
+    from hydra import compose, initialize_config_dir
+
+    from havefun.avatar import Avatar
+    from havefun.body import load_model
+    from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject
+    from havefun.guidance import driver as D
+    from havefun.reconstruct import reconstruct
+
+    subj = generate_subject(load_model("hand"), "hand", 21, tmp_path / "hand",
+                            BenchmarkConfig(kind="hand", resolution=48, supersample=1, n_train=2, n_eval=1,
+                                            texture_resolution=64, noise=NoiseConfig(level=0.0)))
+    from omegaconf import OmegaConf
+
+    from tests.conftest import ROOT
+
+    with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "configs")):
+        cfg = compose("reconstruct", overrides=[f"data.subject_dir={subj}", f"out_dir={tmp_path / 'run'}", "subject=hand", "preset=test",
+                                                "data.shots=2", "progress=false", "optim.iterations=4", "guidance=zero123",
+                                                f"guidance.checkpoint={tiny_ckpt}", "guidance.resolution=32"])
+    seen = {}
+    real_step = D.SDSDriver.step
+    real_render = Avatar.render
+
+    def spy_step(self, avatar, mesh, tgt, step, total, gen):
+        seen["scale"] = self.frame_scale.clone()
+        seen["fov_ref"] = self._fov
+
+        def spy_render(cams, *a, **k):
+            if cams.width == 32:
+                seen["K"] = cams.K.detach().cpu().clone()
+            return real_render(avatar, cams, *a, **k)
+
+        monkeypatch.setattr(avatar, "render", spy_render)
+        try:
+            return real_step(self, avatar, mesh, tgt, step, total, gen)
+        finally:
+            monkeypatch.delattr(avatar, "render")
+
+    monkeypatch.setattr(D.SDSDriver, "step", spy_step)
+    run = reconstruct(OmegaConf.to_object(cfg))
+    rows = list(csv.DictReader(open(run / "losses.csv")))
+    assert rows and all(float(r["sds"]) != 0.0 and math.isfinite(float(r["sds"])) for r in rows)
+    scale = seen["scale"]
+    assert scale.shape == (2,) and bool((scale > 1.0).all())  # the subject is magnified to 200/256 of the frame
+    fy_ref = 0.5 * 32 / math.tan(math.radians(seen["fov_ref"]) / 2)
+    torch.testing.assert_close(seen["K"][:, 1, 1], fy_ref * scale, rtol=1e-4, atol=1e-3)
+
+
+def test_workflow_selects_zero123(snakemake_tiny, tiny_ckpt, tmp_path):
+    """guidance: {backend: zero123, checkpoint: FOLDER}: the guided runs load that folder (an input of
+    the job), and no own prior is trained."""
+    cfg = tmp_path / "zero123.yaml"
+    cfg.write_text(f"guidance:\n  backend: zero123\n  checkpoint: {tiny_ckpt}\ntables:\n  comparison: false\n  ablation_hand: true\n"
+                   "  ablation_normal_depth: false\nanimate_shots: []\n")
+    r = snakemake_tiny.run(tmp_path / "wd", "-n", "-p", "--configfile", str(cfg), timeout=300)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out[-3000:]
+    assert "'guidance=zero123'" in out and f"'guidance.checkpoint={tiny_ckpt}'" in out
+    assert "train_prior" not in out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("guidance:\n  backend: zero123\ntables:\n  ablation_hand: true\n")
+    r = snakemake_tiny.run(tmp_path / "wd", "-n", "--configfile", str(bad), timeout=300)
+    assert r.returncode != 0 and "needs checkpoint" in (r.stdout + r.stderr)

@@ -34,7 +34,15 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      backend: {type: string, enum: [none, own], default: none}
+      backend:
+        description: "none (no SDS) | own (the project's prior, trained by rule train_prior) | zero123 (a local Zero123 / Zero123-XL checkpoint folder, docs/GUIDANCE.md)"
+        type: string
+        enum: [none, own, zero123]
+        default: none
+      checkpoint:
+        description: "zero123: the checkpoint folder in the diffusers layout (unet/, vae/, image_encoder/, cc_projection/, scheduler/); own: unused (the workflow trains results/prior/{kind}/prior.pt)"
+        type: [string, "null"]
+        default: null
     default: {backend: none}
   tables:
     type: object
