@@ -12,7 +12,7 @@ only (:func:`havefun.motion.drive`). Writes into ``out_dir`` (default ``RUN/anim
   degrees about +Y over the clip), ``turntable.mp4`` (the canonical avatar, 360°),
   ``contact_sheet.png`` (one row per motion, ``sheet_columns`` frames evenly spaced);
 * with ``export=true``: ``avatar.glb`` (rigged, baked texture, the motions as clips),
-  ``avatar.html`` (the three.js viewer; needs ``web/node_modules/three``) and
+  ``avatar.html`` (the three.js viewer; three.js ships with the package) and
   ``avatar.obj/.mtl/.png`` (:func:`havefun.export.export_avatar`);
 * ``animate.json`` last (atomically): what was written, the mesh size and the measured frames per
   second of driving (LBS only) and of rendering.
@@ -66,7 +66,7 @@ class AnimateConfig:
     out_dir: Optional[str] = None  # default: <run_dir>/animate
     export: bool = True  # GLB + HTML viewer + OBJ/MTL/PNG
     texture_resolution: int = 1024  # baked UV atlas (export)
-    require_viewer: bool = False  # fail (instead of warning) when three.js is not installed for the viewer
+    require_viewer: bool = False  # fail (instead of skipping it with a warning) when the viewer cannot be written
     device: str = "auto"
     model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
     batch_size: int = 32  # frames per LBS batch
@@ -232,7 +232,7 @@ def animate(cfg: AnimateConfig) -> dict:
 
     Raises:
         FileNotFoundError: no ``avatar.pt`` in ``run_dir``, a missing BVH file, or (with
-            ``require_viewer``) no local three.js.
+            ``require_viewer``) no three.js for the viewer (a broken install).
         ValueError: a bad config value, an unknown motion name, a bad BVH file, an unreadable
             checkpoint.
     """
@@ -322,16 +322,23 @@ def animate(cfg: AnimateConfig) -> dict:
 
     exported = None
     if cfg.export:
-        from havefun.export import export_avatar, read_glb
+        from havefun.export import export_avatar, find_three, read_glb, three_version
+        from havefun.export.viewer import ThreeNotFoundError
 
+        try:
+            root = find_three()
+            viewer = {"written": True, "three": three_version(root), "three_dir": str(root)}
+        except ThreeNotFoundError as e:
+            viewer = {"written": False, "skipped": str(e)}
         t0 = time.perf_counter()
         files = export_avatar(mesh, out_dir / "avatar", motions, texture_resolution=cfg.texture_resolution, require_viewer=cfg.require_viewer)
+        viewer["written"] = "html" in files
         doc, _ = read_glb(files["glb"])
         exported = {"files": {k: p.name for k, p in files.items()}, "clips": [a["name"] for a in doc.get("animations", [])],
                     "glb_vertices": int(doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["count"]),
-                    "viewer": "html" in files, "seconds": time.perf_counter() - t0}
+                    "viewer": viewer, "seconds": time.perf_counter() - t0}
         print(f"[animate] exported {', '.join(p.name for p in files.values())} ({len(exported['clips'])} clips)"
-              + ("" if exported["viewer"] else "; no viewer (three.js not installed: npm ci --prefix web)"))
+              + (f"; viewer with three.js {viewer['three']}" if viewer["written"] else f"; viewer: skipped ({viewer.get('skipped', '?')})"))
 
     summary = {
         "run_dir": str(run),

@@ -1,6 +1,7 @@
 # Animation and export of a reconstructed avatar (havefun.animate): an MP4 per built-in motion of
 # the kind, a turntable, a contact sheet, and the rigged GLB + HTML viewer + OBJ/MTL/PNG.
-# The viewer needs three.js from npm (npm ci --prefix web); require_viewer makes its absence an error.
+# The viewer inlines the three.js that ships with the package (havefun/export/three), so it needs no
+# npm step; require_viewer=true makes a broken install an error rather than a missing avatar.html.
 
 
 rule animate_avatar:

@@ -27,8 +27,6 @@ class TinyWorkflow:
     """Snakemake invocations of this checkout's workflow on the tiny test config."""
 
     root = ROOT
-    # the animation stage writes the three.js viewer, which needs `npm ci --prefix web` (CI does it)
-    have_three = (ROOT / "web" / "node_modules" / "three").is_dir()
 
     def env(self) -> dict:
         """This interpreter's bin on PATH, the checkout on PYTHONPATH (SLURM jobs inherit both
@@ -39,13 +37,8 @@ class TinyWorkflow:
         return env
 
     def cmd(self, workdir, *args) -> list:
-        """``snakemake`` on the tiny config in ``workdir`` with 2 cores (no animation without three.js)."""
-        args = list(args)
-        if not self.have_three:  # one --config (a second one would replace the first)
-            if "--config" in args:
-                args.insert(args.index("--config") + 1, "animate_shots=[]")
-            else:
-                args += ["--config", "animate_shots=[]"]
+        """``snakemake`` on the tiny config in ``workdir`` with 2 cores: every stage a user gets,
+        the animation and its viewer included (three.js ships with the package)."""
         return [sys.executable, "-m", "snakemake", "-s", str(ROOT / "workflow" / "Snakefile"), "-d", str(workdir),
                 "--configfile", str(ROOT / ".test" / "config.yaml"), "--cores", "2", *args]
 

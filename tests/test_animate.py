@@ -130,8 +130,7 @@ def test_app_writes_videos_sheet_export(hand_run, tmp_path, monkeypatch, device)
     import imageio.v2 as imageio
     import trimesh
 
-    from havefun.export import accessor_data, find_three, read_glb
-    from havefun.export.viewer import ThreeNotFoundError
+    from havefun.export import accessor_data, find_three, read_glb, three_version
 
     run, _ = hand_run
     calls = {"extract": 0}
@@ -192,17 +191,11 @@ def test_app_writes_videos_sheet_export(hand_run, tmp_path, monkeypatch, device)
     for ext in ("obj", "mtl", "png"):
         assert (out / f"avatar.{ext}").is_file()
 
-    try:
-        find_three()
-        has_three = True
-    except ThreeNotFoundError:
-        has_three = False
-    assert saved["export"]["viewer"] is has_three
-    if has_three:
-        html = (out / "avatar.html").read_text()
-        assert "<html" in html.lower() and len(html) > (out / "avatar.glb").stat().st_size  # the GLB is embedded
-    else:
-        assert not (out / "avatar.html").exists()
+    # the viewer: always written, with the three.js that ships in the package (no npm step)
+    assert saved["export"]["viewer"]["written"] is True and saved["export"]["files"]["html"] == "avatar.html"
+    assert saved["export"]["viewer"]["three"] == three_version(find_three()) != "unknown"
+    html = (out / "avatar.html").read_text()
+    assert "<html" in html.lower() and len(html) > (out / "avatar.glb").stat().st_size  # the GLB is embedded
 
 
 def test_config_errors_at_compose_time():

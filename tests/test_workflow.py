@@ -1,5 +1,7 @@
 """The Snakemake workflow on the tiny test config: runs end to end, caches, re-runs only what changed."""
 
+import json
+
 import pytest
 
 
@@ -14,10 +16,10 @@ def test_workflow_runs_caches_and_reruns_only_what_changed(tiny_workflow, snakem
     assert "FS-Anny-Hand | havefun | 2" in text and "FS-Anny-Body | template | 2" in text
     assert "| reconstruct |" in (tables / "stage_costs.md").read_text()
     assert (wd / "results" / "RESULTS.md").read_text().startswith("# Results")
-    if snakemake_tiny.have_three:
-        anim = wd / "results" / "animate" / "hand_eval_000" / "havefun" / "2shot" / "base"
-        for name in ("contact_sheet.png", "avatar.glb", "avatar.html", "animate.json", "turntable.mp4"):
-            assert (anim / name).is_file(), name
+    anim = wd / "results" / "animate" / "hand_eval_000" / "havefun" / "2shot" / "base"
+    for name in ("contact_sheet.png", "avatar.glb", "avatar.html", "animate.json", "turntable.mp4"):
+        assert (anim / name).is_file(), name
+    assert json.loads((anim / "animate.json").read_text())["export"]["viewer"]["written"] is True
     # the HTML report: tables, grids, training views, stage costs
     r = _snakemake(wd, "--report", str(wd / "report.html"))
     assert r.returncode == 0 and (wd / "report.html").stat().st_size > 10_000, r.stderr[-2000:]

@@ -10,7 +10,7 @@ See docs/ANIMATION.md.
 from havefun.export.bake import BakedTexture, bake_texture, resolve_texture, uv_atlas
 from havefun.export.gltf import GlbSummary, accessor_data, export_glb, read_glb, split_uv_seams, top_k_weights
 from havefun.export.obj import export_obj, read_obj
-from havefun.export.viewer import ThreeNotFoundError, find_three, write_viewer
+from havefun.export.viewer import ThreeNotFoundError, find_three, three_version, write_viewer
 from havefun.export.avatar import export_avatar
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "export_obj",
     "read_obj",
     "find_three",
+    "three_version",
     "write_viewer",
     "ThreeNotFoundError",
     "export_avatar",

@@ -30,8 +30,10 @@ def export_avatar(
     """Export ``mesh`` (a :class:`havefun.motion.DrivableMesh`) as ``<out_stem>.glb`` (rigged, with
     ``motions`` as clips), ``<out_stem>.html`` (the viewer) and ``<out_stem>.obj/.mtl/.png``.
 
-    The texture is baked once and shared. Without a local three.js the viewer is skipped with a
-    warning (or raises with ``require_viewer``).
+    The texture is baked once and shared. The viewer inlines the three.js that ships with the
+    package (:func:`havefun.export.find_three`); should that be missing (a broken install, or a
+    ``three_dir`` that holds none) the viewer is skipped with a warning, or raises with
+    ``require_viewer``.
 
     Returns:
         ``{"glb": ..., "html": ..., "obj": ..., "mtl": ..., "png": ...}`` for the files written.

@@ -5,9 +5,11 @@ GLTFLoader and OrbitControls inlined (the ES modules are embedded and linked thr
 so the page works from ``file://`` as well as from a local server) and, by default, the GLB itself
 (base64). It plays the GLB's animation clips, picked from a drop-down, with orbit controls.
 
-three.js comes from a local copy: ``three_dir``, else ``$HAVEFUN_THREE_DIR``, else the npm package
-installed in the repository's ``web/`` folder (``npm ci --prefix web``). Nothing is fetched from a
-CDN.
+three.js ships with the package: ``havefun/export/three/`` holds the files of the npm package
+``three`` that the viewer's module graph needs, verbatim, with its MIT licence (the version pinned in
+``web/package.json``; ``python -m havefun.export --vendor-three web/node_modules/three`` refreshes
+the copy). So ``pip install`` brings everything the viewer needs: no node, npm or CDN. ``three_dir``
+or ``$HAVEFUN_THREE_DIR`` point at another local ``three`` package instead.
 
 Test hooks (used by ``web/render_glb.mjs``): ``?test`` disables the render loop, and
 ``window.__hf`` exposes ``{ready, error, clips, skinnedMeshes, morphTargets, bones,
@@ -21,10 +23,13 @@ import html
 import json
 import os
 import re
+import shutil
 from pathlib import Path
 from typing import Optional
 
-__all__ = ["find_three", "write_viewer", "ThreeNotFoundError"]
+__all__ = ["find_three", "three_version", "write_viewer", "ThreeNotFoundError", "VENDORED_THREE"]
+
+VENDORED_THREE = Path(__file__).resolve().parent / "three"  # the copy of three.js that ships with the package
 
 _ENTRIES = {
     "three": "build/three.module.js",
@@ -40,23 +45,33 @@ class ThreeNotFoundError(FileNotFoundError):
 
 
 def find_three(three_dir=None) -> Path:
-    """The root of a local ``three`` npm package (the folder holding ``build/three.module.js``)."""
-    cands = []
+    """The root of a local ``three`` npm package (the folder holding ``build/three.module.js``):
+    ``three_dir``, else ``$HAVEFUN_THREE_DIR``, else the copy shipped in the package
+    (:data:`VENDORED_THREE`).
+
+    Raises:
+        ThreeNotFoundError: the folder named by ``three_dir`` / ``$HAVEFUN_THREE_DIR`` is no
+            ``three`` package, or the shipped copy is missing (a broken install).
+    """
     if three_dir is not None:
-        cands.append(Path(three_dir))
-    if os.environ.get("HAVEFUN_THREE_DIR"):
-        cands.append(Path(os.environ["HAVEFUN_THREE_DIR"]))
-    if three_dir is None:
-        repo = Path(__file__).resolve().parents[2]
-        cands += [repo / "web" / "node_modules" / "three", Path.cwd() / "web" / "node_modules" / "three"]
-    for c in cands:
-        if (c / _ENTRIES["three"]).is_file() and (c / _ENTRIES["gltf"]).is_file():
-            return c
-    raise ThreeNotFoundError(
-        "find_three(): no local three.js found (looked in "
-        + ", ".join(str(c) for c in cands)
-        + "); install it with `npm ci --prefix web` in the repository, or set HAVEFUN_THREE_DIR to a `three` package folder"
-    )
+        c, what = Path(three_dir), "three_dir"
+    elif os.environ.get("HAVEFUN_THREE_DIR"):
+        c, what = Path(os.environ["HAVEFUN_THREE_DIR"]), "$HAVEFUN_THREE_DIR"
+    else:
+        c, what = VENDORED_THREE, "the package's copy"
+    if (c / _ENTRIES["three"]).is_file() and (c / _ENTRIES["gltf"]).is_file():
+        return c
+    hint = ("reinstall havefun (pip install -e .): the package ships three.js in havefun/export/three"
+            if c == VENDORED_THREE else "point it at a `three` npm package folder (e.g. web/node_modules/three after `npm ci --prefix web`)")
+    raise ThreeNotFoundError(f"find_three(): {what} {c} holds no three.js ({_ENTRIES['three']} and {_ENTRIES['gltf']}); {hint}")
+
+
+def three_version(root) -> str:
+    """The version in a ``three`` package folder's ``package.json`` ("unknown" without one)."""
+    try:
+        return str(json.loads((Path(root) / "package.json").read_text(encoding="utf-8"))["version"])
+    except (OSError, ValueError, KeyError):
+        return "unknown"
 
 
 def _resolve(root: Path, spec: str, importer: Path) -> Path:
@@ -71,8 +86,9 @@ def _resolve(root: Path, spec: str, importer: Path) -> Path:
     raise ValueError(f"write_viewer(): cannot resolve the module {spec!r} imported by {importer}")
 
 
-def _bundle(root: Path) -> tuple[list[dict], dict[str, int]]:
-    """Embed the module graph: ``[{b64, deps: {placeholder: module index}}]`` in dependency order."""
+def _module_graph(root: Path) -> tuple[list[Path], dict[Path, str], dict[Path, list[tuple[str, Path]]]]:
+    """The ES modules the viewer imports, from ``root``: (paths in dependency order, their sources,
+    their imports ``[(specifier, path)]``)."""
     root = root.resolve()
     order: list[Path] = []
     texts: dict[Path, str] = {}
@@ -84,7 +100,7 @@ def _bundle(root: Path) -> tuple[list[dict], dict[str, int]]:
         if p in stack:
             raise ValueError(f"write_viewer(): circular import through {p}")
         if not p.is_file():
-            raise ThreeNotFoundError(f"write_viewer(): the three.js module {p} is missing; reinstall with `npm ci --prefix web`")
+            raise ThreeNotFoundError(f"write_viewer(): the three.js module {p} is missing (an incomplete three package in {root})")
         src = p.read_text(encoding="utf-8")
         found = []
         for rx in (_SPEC, _BARE_IMPORT):
@@ -96,9 +112,15 @@ def _bundle(root: Path) -> tuple[list[dict], dict[str, int]]:
         texts[p] = src
         order.append(p)
 
-    entry_paths = {k: (root / v).resolve() for k, v in _ENTRIES.items()}
-    for p in entry_paths.values():
-        visit(p)
+    for v in _ENTRIES.values():
+        visit((root / v).resolve())
+    return order, texts, deps
+
+
+def _bundle(root: Path) -> tuple[list[dict], dict[str, int]]:
+    """Embed the module graph: ``[{b64, deps: {placeholder: module index}}]`` in dependency order."""
+    root = root.resolve()
+    order, texts, _ = _module_graph(root)
     index = {p: i for i, p in enumerate(order)}
     mods = []
     for p in order:
@@ -115,7 +137,31 @@ def _bundle(root: Path) -> tuple[list[dict], dict[str, int]]:
         src = _SPEC.sub(sub, src)
         src = _BARE_IMPORT.sub(sub, src)
         mods.append({"name": p.name, "b64": base64.b64encode(src.encode("utf-8")).decode("ascii"), "deps": ph})
-    return mods, {k: index[p] for k, p in entry_paths.items()}
+    return mods, {k: index[(root / v).resolve()] for k, v in _ENTRIES.items()}
+
+
+def vendor_three(src, dst=None) -> list[Path]:
+    """Copy what the viewer needs from the ``three`` npm package at ``src`` into ``dst`` (default
+    :data:`VENDORED_THREE`), verbatim and in the package's layout: the modules of the viewer's import
+    graph, ``LICENSE`` and ``package.json``. Files of ``dst`` that are no longer needed are removed.
+
+    Returns:
+        the files written, relative to ``dst``.
+    """
+    src = Path(src).resolve()
+    dst = Path(dst) if dst is not None else VENDORED_THREE
+    order, _, _ = _module_graph(src)
+    rels = [p.relative_to(src) for p in order] + [Path("LICENSE"), Path("package.json")]
+    for rel in rels:
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src / rel, dst / rel)
+    keep = {dst / r for r in rels} | {dst / "README.md"}
+    for f in sorted(dst.rglob("*"), reverse=True):
+        if f.is_file() and f not in keep:
+            f.unlink()
+        elif f.is_dir() and not any(f.iterdir()):
+            f.rmdir()
+    return rels
 
 
 _APP = r"""
@@ -244,12 +290,13 @@ def write_viewer(glb_path, html_path=None, *, three_dir=None, embed: bool = True
     Args:
         glb_path: the exported GLB.
         html_path: where to write the page.
-        three_dir: a local ``three`` npm package (see :func:`find_three`).
+        three_dir: another local ``three`` npm package (default: the package's copy, see
+            :func:`find_three`).
         embed: inline the GLB (base64) so the page is one self-contained file; False loads it by
             its relative name (then the page needs a local HTTP server).
         title: page title (default: the GLB's file name).
     Raises:
-        ThreeNotFoundError: no local three.js.
+        ThreeNotFoundError: ``three_dir`` / ``$HAVEFUN_THREE_DIR`` holds no three.js.
     """
     from havefun.io import atomic_path
 
@@ -283,3 +330,14 @@ def write_viewer(glb_path, html_path=None, *, three_dir=None, embed: bool = True
     with atomic_path(html_path) as tmp:
         tmp.write_text("\n".join(parts), encoding="utf-8")
     return html_path
+
+
+def _main(argv=None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m havefun.export", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--vendor-three", metavar="THREE_DIR", required=True,
+                    help="refresh havefun/export/three from this `three` npm package (e.g. web/node_modules/three)")
+    a = ap.parse_args(argv)
+    rels = vendor_three(a.vendor_three)
+    print(f"three.js {three_version(VENDORED_THREE)}: {len(rels)} files -> {VENDORED_THREE}")

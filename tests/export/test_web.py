@@ -1,5 +1,6 @@
 """The GLB in the tools people use: the Khronos glTF validator (node) and three.js in headless
-Chromium (GLTFLoader + SkinnedMesh + AnimationMixer), through the self-contained viewer page.
+Chromium (GLTFLoader + SkinnedMesh + AnimationMixer), through the self-contained viewer page (its
+three.js is the copy shipped in the package; tests/export/test_viewer.py checks it is npm's).
 
 Skipped, with the reason and the install commands, when node, Chromium or the npm packages of web/
 are missing. CI installs them: ``apt-get install -y chromium nodejs npm`` and ``npm ci --prefix web``.
@@ -47,12 +48,12 @@ def chromium():
 
 
 def test_avatar_renders_and_animates_in_a_browser(chromium, body_export, tmp_path):
-    """The viewer page (three.js inlined) loads the GLB in headless Chromium: one skinned mesh with
+    """The viewer page (the package's three.js inlined) loads the GLB in headless Chromium: one skinned mesh with
     the model's bones, 52 morph targets and the clips; the frame is non-empty and changes with the
     animation time."""
     from havefun.export import write_viewer
 
-    node = node_tools_or_skip("playwright-core", "three")
+    node = node_tools_or_skip("playwright-core")
     html = write_viewer(body_export["path"], tmp_path / "body.html")
     r = run_node(node, "render_glb.mjs", html, "--clip", "0", "--times", "0,0.55", "--out", tmp_path / "shots", "--chromium", chromium, timeout=150)
     res = json.loads(r.stdout.strip().splitlines()[-1])
