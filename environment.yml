@@ -22,6 +22,7 @@ dependencies:
       - "imageio>=2.30"
       - "pillow>=9.0"
       - "tqdm>=4.60"
+      - "filelock>=3.12"
       - "xatlas>=0.0.11"
       - "imageio-ffmpeg>=0.5"
       - "pytest>=8.0"

@@ -25,6 +25,7 @@ Anny's world coordinates to ours: ``x' = R x + t``.
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import logging
 import os
 import time
@@ -47,6 +48,9 @@ __all__ = [
     "asset_path",
     "default_cache_dir",
     "ensure_asset",
+    "build_lock",
+    "anny_cache_dir",
+    "build_and_save",
     "AssetError",
     "build_anny",
     "export_asset",
@@ -350,27 +354,106 @@ def load_asset(path: os.PathLike, kind: Optional[str] = None, check_anny_version
 
 
 def export_asset(kind: str, cache_dir: Optional[os.PathLike] = None, anny_model=None) -> Path:
-    """Build the ``kind`` asset from Anny and write it to :func:`asset_path`; returns the path."""
+    """Build the ``kind`` asset from Anny and write it to :func:`asset_path`; returns the path.
+    No lock and no progress: :func:`ensure_asset` and ``python -m havefun.body.export`` add both."""
     asset = build_asset(kind, anny_model=anny_model)
     return save_asset(asset, asset_path(kind, cache_dir))
 
 
+# The build's expected wall time on a first run (empty ANNY_CACHE_DIR), until this machine has
+# built one and recorded its own time in <HAVEFUN_CACHE_DIR>/anny_build_times.json.
+_DEFAULT_BUILD_S = {"body": 90.0, "hand": 60.0}
+BUILD_LOCK = "havefun_build.lock"  # in ANNY_CACHE_DIR: one Anny build at a time, whatever the kind or asset folder
+
+
+def _cache_base(cache_dir: Optional[os.PathLike]) -> Path:
+    return Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+
+
+def _build_estimate(kind: str, cache_dir: Optional[os.PathLike]) -> tuple[float, str]:
+    try:
+        rec = json.loads((_cache_base(cache_dir) / "anny_build_times.json").read_text())[kind]
+        return float(rec["seconds"]), "the last build on this machine"
+    except (OSError, ValueError, KeyError, TypeError):
+        return _DEFAULT_BUILD_S[kind], "a first build on a 2-core machine"
+
+
+def _record_build_time(kind: str, cache_dir: Optional[os.PathLike], seconds: float) -> None:
+    from havefun.io import write_json_atomic
+
+    path = _cache_base(cache_dir) / "anny_build_times.json"
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError):
+        rec = {}
+    rec[kind] = {"seconds": round(seconds, 1), "anny_version": _installed_anny_version(), "date": time.strftime("%Y-%m-%d")}
+    write_json_atomic(path, rec)
+
+
+def anny_cache_dir() -> Path:
+    """Anny's own cache folder (``$ANNY_CACHE_DIR`` or ``~/.cache/anny``, as :mod:`anny.paths` reads it)."""
+    try:
+        from anny.paths import get_anny_cache_path
+    except ImportError:
+        env = os.environ.get("ANNY_CACHE_DIR")
+        return Path(env).expanduser() if env else Path.home() / ".cache" / "anny"
+    return Path(get_anny_cache_path())
+
+
+def build_lock(cache_dir: Optional[os.PathLike] = None, task: str = "building an Anny asset", **kw):
+    """The exclusive lock every Anny asset build holds (:func:`havefun.body._build.exclusive` on
+    ``$ANNY_CACHE_DIR/havefun_build.lock``). It sits with what the build fills first, Anny's own
+    ~1.5 GB cache, so processes that share it build one at a time whatever the kind and whatever
+    their asset folder; a waiting process finds its asset written when it gets the lock.
+    (``cache_dir`` is the asset folder, unused for the lock; kept for the callers' symmetry.)"""
+    from havefun.body._build import exclusive
+
+    return exclusive(anny_cache_dir() / BUILD_LOCK, task, **kw)
+
+
+def build_and_save(kind: str, cache_dir: Optional[os.PathLike] = None, *, stream=None, every: float = 15.0) -> Path:
+    """Build Anny, export the ``kind`` asset and write it, reporting progress (numbered steps, and
+    every ``every`` seconds the elapsed time and an estimate of the time left) on ``stream``
+    (default stderr). Call it holding :func:`build_lock`. Returns the asset's path."""
+    from havefun.body._build import Progress
+
+    _check_kind("build_and_save()", kind)
+    est, basis = _build_estimate(kind, cache_dir)
+    path = asset_path(kind, cache_dir)
+    with Progress(f"building the Anny {kind} asset", est, 3, every=every, basis=basis, stream=stream) as p:
+        with p.step("the Anny model", note="anny.Anny; on a cold ANNY_CACHE_DIR it writes up to ~1.5 GB there"):
+            anny_model = build_anny(kind)
+        with p.step("exporting the compact asset"):
+            asset = build_asset(kind, anny_model=anny_model)
+        with p.step(f"writing {path}"):
+            save_asset(asset, path)
+    _record_build_time(kind, cache_dir, p.seconds)
+    return path
+
+
 def ensure_asset(kind: str, cache_dir: Optional[os.PathLike] = None) -> dict:
-    """Load the cached ``kind`` asset, (re)building it from Anny when missing, corrupt or stale."""
+    """Load the cached ``kind`` asset, (re)building it from Anny when missing, corrupt or stale.
+
+    The build holds :func:`build_lock`: a second process that needs an asset meanwhile waits (and
+    says so), then loads what the first one wrote. Progress goes to stderr (:func:`build_and_save`).
+    """
     _check_kind("ensure_asset()", kind)
     path = asset_path(kind, cache_dir)
     try:
         return load_asset(path, kind)
-    except AssetError as exc:
-        if path.exists():
-            logger.warning("havefun.body: %s; rebuilding it from Anny", exc)
-        else:
-            logger.warning("havefun.body: no %s asset at %s; building it from Anny (about a minute)", kind, path)
-        if _installed_anny_version() is None:
-            raise AssetError(f"{exc}; and anny is not installed to rebuild it (pip install 'anny>=0.6.2,<0.7')") from exc
-    t0 = time.perf_counter()
-    export_asset(kind, cache_dir)
-    logger.warning("havefun.body: wrote %s in %.1f s", path, time.perf_counter() - t0)
+    except AssetError:
+        pass
+    with build_lock(cache_dir, f"building the Anny {kind} asset"):
+        try:  # another process may have built it while this one waited
+            return load_asset(path, kind)
+        except AssetError as exc:
+            if path.exists():
+                logger.warning("havefun.body: %s; rebuilding it from Anny", exc)
+            else:
+                logger.warning("havefun.body: no %s asset at %s; building it from Anny (about a minute)", kind, path)
+            if _installed_anny_version() is None:
+                raise AssetError(f"{exc}; and anny is not installed to rebuild it (pip install 'anny>=0.6.2,<0.7')") from exc
+        build_and_save(kind, cache_dir)
     return load_asset(path, kind)
 
 
