@@ -57,6 +57,7 @@ __all__ = [
     "HAND_LANDMARKS",
     "PHOTO_EXTS",
     "list_photos",
+    "count_people",
     "read_photo",
     "focal_from_exif",
     "run_mediapipe",
@@ -390,22 +391,52 @@ def _border_contact(mask: np.ndarray, box: tuple) -> list[str]:
     return sides
 
 
+def count_people(pose_landmarks: np.ndarray, detections: np.ndarray, faces: np.ndarray, W: int, H: int,
+                 conf: float = 0.5) -> tuple[int, int, int]:
+    """How many people a body photo shows: ``(people, person detections, other people's faces)``.
+
+    The pose model found one person (``pose_landmarks [33, 4]``, normalised x, y, z, visibility).
+    ``detections`` (BlazePose's person detector) and ``faces`` (the full-range face detector) are
+    ``[N, 5]`` rows (score, xmin, ymin, width, height; normalised), rows below ``conf`` ignored.
+    The person's head size ``s`` is the distance between its ears (landmarks 7, 8), else 12 % of the
+    landmarks' height. A face is another person's unless its centre lies inside the person's box (the
+    visible landmarks' box padded by ``s``: the person's own face, a second detection of it, a face
+    printed on a shirt) or it is small and far from the body (under half the person's face width,
+    the largest face inside the box or else ``s``, and more than that width outside the box: a
+    poster, a distant bystander). ``people = max(detections, 1 + other faces)``.
+    """
+    n_det = int((detections[:, 0] >= conf).sum()) if len(detections) else 0
+    faces = faces[faces[:, 0] >= conf] if len(faces) else np.zeros((0, 5))
+    if not len(faces):
+        return max(n_det, 1), n_det, 0
+    vis = pose_landmarks[:, 3] > 0.5
+    if vis.sum() < 2:
+        vis = np.ones(len(pose_landmarks), bool)
+    px, py = pose_landmarks[vis, 0] * W, pose_landmarks[vis, 1] * H
+    ears = pose_landmarks[[7, 8]]
+    s = float(np.hypot((ears[0, 0] - ears[1, 0]) * W, (ears[0, 1] - ears[1, 1]) * H)) if (ears[:, 3] > 0.5).all() else 0.0
+    if not s > 0:
+        s = 0.12 * float(py.max() - py.min())
+    x0, y0, x1, y1 = px.min() - s, py.min() - s, px.max() + s, py.max() + s
+    fw = faces[:, 3] * W
+    fx, fy = (faces[:, 1] + 0.5 * faces[:, 3]) * W, (faces[:, 2] + 0.5 * faces[:, 4]) * H
+    inside = (fx >= x0) & (fx <= x1) & (fy >= y0) & (fy <= y1)
+    ref = float(fw[inside].max()) if inside.any() else s
+    gap = np.hypot(np.maximum(np.maximum(x0 - fx, fx - x1), 0.0), np.maximum(np.maximum(y0 - fy, fy - y1), 0.0))
+    small_far = (fw < 0.5 * ref) & (gap > ref)
+    n_faces = int((~inside & ~small_far).sum())
+    return max(n_det, 1 + n_faces), n_det, n_faces
+
+
 def _analyse_body(det: dict, W: int, H: int, cfg: PreprocessConfig, file: str):
     lm = det.get("pose_landmarks")
     if lm is None:
         raise PhotoError(file, "no person found (MediaPipe Pose detected nobody); use a photo where one person is clearly visible")
-    conf = cfg.min_detection_confidence
-    dets = det.get("detections", np.zeros((0, 5)))
-    faces = det.get("faces", np.zeros((0, 5)))
-    n_det = int((dets[:, 0] >= conf).sum()) if len(dets) else 0
-    big_faces = 0
-    if len(faces):
-        fw = faces[:, 3]
-        big_faces = int(((faces[:, 0] >= conf) & (fw >= 0.5 * fw.max())).sum())
-    people = max(n_det, big_faces, 1)
+    people, n_det, n_faces = count_people(lm, det.get("detections", np.zeros((0, 5))), det.get("faces", np.zeros((0, 5))),
+                                          W, H, cfg.min_detection_confidence)
     if people > 1:
-        raise PhotoError(file, f"several people found ({people}: {n_det} by the person detector, {big_faces} faces); "
-                               "crop the photo to the one person to reconstruct")
+        raise PhotoError(file, f"several people found ({people}: {n_det} by the person detector, {n_faces} faces besides "
+                               "the person's own); crop the photo to the one person to reconstruct")
     pts = np.stack([lm[:, 0] * W, lm[:, 1] * H], -1)
     vis = np.clip(lm[:, 3], 0.0, 1.0)
     soft = det.get("pose_mask")
