@@ -29,9 +29,9 @@ def vertex_normals(verts: torch.Tensor, faces: torch.Tensor, eps: float = 1e-12)
     """Area-weighted unit vertex normals ``[..., V, 3]`` of ``verts [..., V, 3]``, ``faces [F, 3]``."""
     fn = face_normals(verts, faces)
     f = faces.long()
-    vn = torch.zeros_like(verts)
-    for k in range(3):
-        vn = vn.index_add(-2, f[:, k], fn)
+    # one scatter of the 3F corner contributions (corner 0 of every face, then corner 1, then 2:
+    # each vertex sums its contributions in the same order as three separate index_adds would)
+    vn = torch.zeros_like(verts).index_add(-2, f.t().reshape(-1), torch.cat([fn, fn, fn], dim=-2))
     return vn / vn.norm(dim=-1, keepdim=True).clamp_min(eps)
 
 
@@ -116,39 +116,54 @@ def render_mesh(
     pos_clip = cameras.project(verts).contiguous()
     rast = rasterize(pos_clip, faces_i32, cameras.resolution)
     covered = (rast[..., 3:4] > 0).to(verts.dtype)
+    if texture is not None and (uv is None or face_uv is None):
+        raise ValueError("render_mesh(): a texture needs uv [T, 2] and face_uv [F, 3]")
+    if texture is None and color_fn is not None and canonical is None:
+        raise ValueError("render_mesh(): color_fn needs canonical [V, 3] points to query it at")
+
+    # every per-vertex attribute on the mesh's own faces in one interpolate call (channels are
+    # interpolated independently, so this equals one call per attribute): canonical points or
+    # vertex colours, normals, camera depth
+    vn = vertex_normals(verts, faces_i32)
+    cam_z = cameras.world_to_camera(verts)[..., 2:3]
+    attrs = [vn, cam_z]
+    if texture is None and color_fn is not None:
+        attrs.insert(0, canonical.to(verts.dtype)[None].expand(B, -1, -1) if canonical.ndim == 2 else canonical.to(verts.dtype))
+    elif texture is None and vertex_colors is not None:
+        vc = vertex_colors.to(verts.dtype)
+        attrs.insert(0, vc[None].expand(B, -1, -1) if vc.ndim == 2 else vc)
+    widths = [a.shape[-1] for a in attrs]
+    interp = interpolate(torch.cat(attrs, dim=-1).contiguous(), rast, faces_i32).split(widths, dim=-1)
+    normal, depth = interp[-2], interp[-1]
 
     if texture is not None:
-        if uv is None or face_uv is None:
-            raise ValueError("render_mesh(): a texture needs uv [T, 2] and face_uv [F, 3]")
         uv_img = interpolate(uv.to(verts.dtype).contiguous(), rast, face_uv.to(torch.int32).contiguous())
         color = sample_texture(texture.to(verts.dtype), uv_img)
     elif color_fn is not None:
-        if canonical is None:
-            raise ValueError("render_mesh(): color_fn needs canonical [V, 3] points to query it at")
-        points = interpolate(canonical.to(verts.dtype).contiguous(), rast, faces_i32)
-        hit = rast[..., 3] > 0
-        color = torch.zeros(*rast.shape[:3], 3, dtype=verts.dtype, device=verts.device)
-        if bool(hit.any()):
-            color = color.index_put((hit,), color_fn(points[hit]).to(verts.dtype))
+        points = interp[0]
+        # the covered pixels by index (gather / scatter: cheaper than boolean-mask indexing)
+        hit = (rast[..., 3] > 0).reshape(-1).nonzero().squeeze(1)
+        color = torch.zeros(B * rast.shape[1] * rast.shape[2], 3, dtype=verts.dtype, device=verts.device)
+        if hit.numel():
+            color = color.index_copy(0, hit, color_fn(points.reshape(-1, points.shape[-1]).index_select(0, hit)).to(verts.dtype))
+        color = color.reshape(*rast.shape[:3], 3)
     elif vertex_colors is not None:
-        color = interpolate(vertex_colors.to(verts.dtype).contiguous(), rast, faces_i32)
+        color = interp[0]
     else:
         color = torch.full((*rast.shape[:3], 3), 0.7, dtype=verts.dtype, device=verts.device)
 
-    vn = vertex_normals(verts, faces_i32)
-    normal = interpolate(vn.contiguous(), rast, faces_i32)
     normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-12) * covered
     if lights is not None:
         dirs, cols, amb = lights
         color = color * lambert_shading(normal, dirs.to(verts), cols.to(verts), amb)
-
-    cam_z = cameras.world_to_camera(verts)[..., 2:3].contiguous()
-    depth = interpolate(cam_z, rast, faces_i32) * covered
+    depth = depth * covered
 
     bg = torch.as_tensor(background, dtype=verts.dtype, device=verts.device)
     rgb = color * covered + bg * (1.0 - covered)
     mask = covered
     if antialias_edges:
-        rgb = antialias(rgb.contiguous(), rast, pos_clip, faces_i32)
-        mask = antialias(mask.contiguous(), rast, pos_clip, faces_i32)
+        # colour and coverage in one pass (antialias treats channels independently)
+        C = rgb.shape[-1]
+        aa = antialias(torch.cat([rgb, mask], dim=-1), rast, pos_clip, faces_i32)
+        rgb, mask = aa[..., :C], aa[..., C:]
     return RenderOutput(rgb=rgb, mask=mask, depth=depth, normal=normal, rast=rast)
