@@ -93,6 +93,7 @@ class Avatar(nn.Module):
             ext = verts.max(0).values - verts.min(0).values
             lo, hi = verts.min(0).values - cfg.margin * ext, verts.max(0).values + cfg.margin * ext
         self.texture = TextureField(lo.tolist(), hi.tolist(), **asdict(cfg.texture)).to(model.device)
+        self._transform_cache: dict = {}  # see _view_transforms
 
     # ------------------------------------------------------------------ geometry
     def geometry_parameters(self) -> list[nn.Parameter]:
@@ -143,8 +144,53 @@ class Avatar(nn.Module):
         if transl is not None and transl.ndim == 1:
             transl = transl[None].expand(B, -1)
         mesh = mesh if mesh is not None else self.extract()
-        posed = self.pose_vertices(mesh, pose, expression, transl)
-        return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background)
+        if self.method == "static":
+            posed = self.pose_vertices(mesh, pose, expression, transl)
+            return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background)
+        # views that share a pose (e.g. the head and hand crops of one image) share one posed mesh
+        transforms, expr_u, index = self._view_transforms(pose, expression, transl)
+        if mesh.expr is not None and expr_u is not None and expr_u.shape[-1] > 0:
+            posed = lbs(mesh.verts, mesh.weights, transforms, E=mesh.expr, expression=expr_u)
+        else:
+            posed = lbs(mesh.verts, mesh.weights, transforms)
+        return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background,
+                           mesh_index=index)
+
+    def _view_transforms(self, pose, expression, transl):
+        """``(T [U, J, 4, 4], expression [U, K] or None, index [B] or None)``: the bone transforms of the
+        views' distinct (pose, expression, translation) rows in order of first appearance, and the row of
+        each view (None when all are distinct). Cached while the inputs are the same unchanged tensors
+        and need no gradient (the training views' poses are fixed data), so neither the model's
+        skeleton nor the comparison is recomputed every iteration."""
+        inputs = (pose, expression, transl, self.shape)
+        cacheable = not any(t is not None and t.requires_grad for t in inputs)
+        key = tuple(None if t is None else (id(t), t._version) for t in inputs)
+        hit = self._transform_cache.get(key) if cacheable else None
+        if hit is not None and all((r is None and t is None) or (r is not None and r() is t) for r, t in zip(hit[0], inputs)):
+            return hit[1]
+        B = pose.shape[0]
+        rows = [pose.detach().reshape(B, -1)]
+        rows += [t.detach().reshape(B, -1).to(pose.dtype) for t in (expression, transl) if t is not None]
+        uniq, inv = torch.unique(torch.cat(rows, 1), dim=0, return_inverse=True)
+        index = None
+        sel = torch.arange(B, device=pose.device)
+        if uniq.shape[0] < B:
+            U = uniq.shape[0]
+            first = torch.full((U,), B, dtype=torch.long, device=pose.device).scatter_reduce(0, inv, sel, "amin")
+            order = first.argsort()
+            rank = torch.empty_like(order)
+            rank[order] = torch.arange(U, device=pose.device)
+            index, sel = rank[inv], first[order]
+        pick = (lambda t: t) if index is None else (lambda t: None if t is None else t[sel])
+        pose_u, expr_u, transl_u = pick(pose), pick(expression), pick(transl)
+        value = (canonical_to_pose(self.model, pose_u, shape=self.shape, transl=transl_u), expr_u, index)
+        if cacheable and not value[0].requires_grad:
+            import weakref
+
+            if len(self._transform_cache) >= 8:
+                self._transform_cache.clear()
+            self._transform_cache[key] = (tuple(None if t is None else weakref.ref(t) for t in inputs), value)
+        return value
 
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict:

@@ -97,6 +97,7 @@ def render_mesh(
     background=(1.0, 1.0, 1.0),
     antialias_edges: bool = True,
     lights: Optional[tuple[torch.Tensor, torch.Tensor, float]] = None,
+    mesh_index: Optional[torch.Tensor] = None,
 ) -> RenderOutput:
     """Render ``verts`` (world coordinates, ``[V, 3]`` or one mesh per view ``[B, V, 3]``).
 
@@ -105,14 +106,24 @@ def render_mesh(
     queried at each covered pixel's point of ``canonical [V, 3]`` (the mesh in its canonical space,
     interpolated with the posed mesh's barycentrics: the texture-field lookup of paper Eq. 9);
     with none of them, a flat grey. ``lights = (dirs [L,3], colors [L,3], ambient)`` multiplies the
-    colour by Lambertian irradiance (world normals).
+    colour by Lambertian irradiance (world normals). ``mesh_index [B]`` (long): view ``b`` shows the
+    posed mesh ``verts[mesh_index[b]]`` of ``verts [U, V, 3]`` (views sharing a pose share one mesh, so
+    its normals are computed once).
     """
     B = len(cameras)
+    faces_i32 = faces.to(device=verts.device, dtype=torch.int32).contiguous()
+    vn = None
+    if mesh_index is not None:
+        if verts.ndim != 3 or mesh_index.ndim != 1 or mesh_index.shape[0] != B:
+            raise ValueError(f"render_mesh(): with mesh_index [B={B}], verts must be [U, V, 3], got verts {tuple(verts.shape)}, "
+                             f"mesh_index {tuple(mesh_index.shape)}")
+        mesh_index = mesh_index.to(device=verts.device, dtype=torch.long)
+        vn = vertex_normals(verts, faces_i32).index_select(0, mesh_index)
+        verts = verts.index_select(0, mesh_index)
     if verts.ndim == 2:
         verts = verts[None].expand(B, -1, -1)
     if verts.ndim != 3 or verts.shape[0] != B or verts.shape[-1] != 3:
         raise ValueError(f"render_mesh(): verts must be [V, 3] or [{B}, V, 3], got {tuple(verts.shape)}")
-    faces_i32 = faces.to(device=verts.device, dtype=torch.int32).contiguous()
     pos_clip = cameras.project(verts).contiguous()
     rast = rasterize(pos_clip, faces_i32, cameras.resolution)
     covered = (rast[..., 3:4] > 0).to(verts.dtype)
@@ -124,7 +135,8 @@ def render_mesh(
     # every per-vertex attribute on the mesh's own faces in one interpolate call (channels are
     # interpolated independently, so this equals one call per attribute): canonical points or
     # vertex colours, normals, camera depth
-    vn = vertex_normals(verts, faces_i32)
+    if vn is None:
+        vn = vertex_normals(verts, faces_i32)
     cam_z = cameras.world_to_camera(verts)[..., 2:3]
     attrs = [vn, cam_z]
     if texture is None and color_fn is not None:

@@ -112,3 +112,31 @@ def test_errors():
         render_mesh(verts[None].expand(3, -1, -1), faces, cams)
     with pytest.raises(ValueError, match="uv"):
         render_mesh(verts, faces, cams, texture=torch.rand(4, 4, 3))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_mesh_index_equals_the_gathered_meshes(device):
+    """Views sharing a posed mesh through mesh_index render exactly as with the meshes repeated per view,
+    forward and backward (the normals are computed once per distinct mesh)."""
+    verts, faces = _icosphere(2)
+    verts, faces = (verts * 0.5).to(device), faces.to(device)
+    meshes = torch.stack([verts, verts * 1.1 + torch.tensor([0.05, 0.0, 0.0], device=device)])  # U = 2
+    index = torch.tensor([0, 1, 1, 0, 1], device=device)
+    cams = Cameras.cat([cameras_from_spherical(30.0 * k, 10.0, 3.0, fov_y_deg=30.0, width=40, height=40) for k in range(5)]).to(device)
+    colors = torch.rand(verts.shape[0], 3, device=device)
+    g = [torch.rand(5, 40, 40, c, device=device) for c in (3, 1, 1, 3)]
+
+    def run(shared: bool):
+        m = meshes.clone().requires_grad_(True)
+        out = render_mesh(m, faces, cams, vertex_colors=colors, mesh_index=index) if shared else render_mesh(m[index], faces, cams, vertex_colors=colors)
+        loss = sum((o * w).sum() for o, w in zip((out.rgb, out.mask, out.depth, out.normal), g))
+        loss.backward()
+        return out, m.grad
+
+    a, ga = run(True)
+    b, gb = run(False)
+    for x, y in zip((a.rgb, a.mask, a.depth, a.normal, a.rast), (b.rgb, b.mask, b.depth, b.normal, b.rast)):
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
+    torch.testing.assert_close(ga, gb, rtol=1e-4, atol=1e-5)  # summation order differs
+    with pytest.raises(ValueError, match="mesh_index"):
+        render_mesh(meshes, faces, cams, mesh_index=index[:3])

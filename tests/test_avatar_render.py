@@ -1,0 +1,46 @@
+"""Avatar.render: views that share a pose share one posed mesh (and cached bone transforms), with the
+same images and gradients as posing every view on its own."""
+
+import torch
+
+from havefun.avatar import Avatar, AvatarConfig, TextureConfig
+from havefun.body import load_model
+from havefun.render import cameras_from_spherical, Cameras, render_mesh
+
+
+def test_shared_poses_render_as_separate_views():
+    model = load_model("body")
+    torch.manual_seed(0)
+    avatar = Avatar(model, torch.zeros(model.num_shape), AvatarConfig(grid="24", texture=TextureConfig(log2_hashmap_size=12, max_res=64)))
+    J = model.num_joints
+    poses = 0.2 * torch.randn(2, J, 3)
+    index = torch.tensor([0, 1, 0, 1, 1])
+    pose = poses[index]  # 5 views, 2 distinct poses
+    expr = torch.zeros(5, model.num_expr) if model.num_expr else None
+    transl = torch.tensor([[0.0, 0.0, 0.1]]).expand(5, 3).contiguous()
+    cams = Cameras.cat([cameras_from_spherical(72.0 * k, 0.0, 3.5, fov_y_deg=40.0, width=32, height=32) for k in range(5)])
+    mesh = avatar.extract()
+
+    def images(out):
+        return (out.rgb, out.mask, out.depth, out.normal)
+
+    shared = images(avatar.render(cams, pose, expr, transl, mesh=mesh))
+    assert float(shared[1].sum()) > 20  # the body is in view
+    transforms, _, idx = avatar._view_transforms(pose, expr, transl)
+    assert transforms.shape[0] == 2 and idx.tolist() == index.tolist()
+    assert avatar._view_transforms(pose, expr, transl)[0] is transforms  # cached for unchanged inputs
+    posed = avatar.pose_vertices(mesh, pose, expr, transl)  # every view posed on its own
+    separate = images(render_mesh(posed, mesh.faces, cams, color_fn=avatar.texture, canonical=mesh.verts))
+    for a, b in zip(shared, separate):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+    g = [torch.rand_like(a) for a in shared]
+    grads = []
+    for imgs in (shared, separate):
+        loss = sum((a * w).sum() for a, w in zip(imgs, g))
+        grads.append(torch.autograd.grad(loss, [avatar.dmtet.sdf, avatar.dmtet.deform, avatar.texture.table], retain_graph=True))
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    # a pose that needs a gradient is never cached
+    p = pose.clone().requires_grad_(True)
+    avatar.render(cams, p, expr, transl, mesh=mesh)
+    assert all(ref[0][0]() is not p for ref in avatar._transform_cache.values())
