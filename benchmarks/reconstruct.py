@@ -57,10 +57,10 @@ E2E_INTRO = (
 _XL_CACHE: dict = {}
 
 
-def _random_xl(device: str, cuda_graph: bool, size: str = "xl"):
+def _random_xl(device: str, cuda_graph: bool, size: str = "xl", channels_last: bool = False):
     """The randomly initialised Zero123-XL-sized prior (built once per process; ``size="tiny"``: the
     test-sized network, for a smoke run on the CPU)."""
-    key = (device, cuda_graph, size)
+    key = (device, cuda_graph, size, channels_last)
     if key not in _XL_CACHE:
         precision = "fp16" if torch.device(device).type == "cuda" else "fp32"
         if size == "xl":
@@ -76,6 +76,9 @@ def _random_xl(device: str, cuda_graph: bool, size: str = "xl"):
             cc.load_state_dict(pr.state_dict())
             prior = Zero123Prior(parts["unet"], parts["vae"], parts["image_encoder"], cc, parts["scheduler"].alphas_cumprod,
                                  precision=precision).to_device(device)
+        if channels_last:  # NHWC convolutions (the tensor cores' layout) for the UNet and the VAE
+            prior.unet.to(memory_format=torch.channels_last)
+            prior.vae.to(memory_format=torch.channels_last)
         if cuda_graph:
             from havefun.guidance.base import GraphedForward
 
@@ -100,7 +103,8 @@ def _kernel_table(prof, n_iter: int, top: int = 12) -> tuple[float, list[tuple[s
 
 
 def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_root: Path, guidance: str = "none",
-        profile: int = 0, cuda_graph: bool = False, mean_rate: bool = False, prior_size: str = "xl") -> dict:
+        profile: int = 0, cuda_graph: bool = False, mean_rate: bool = False, prior_size: str = "xl",
+        channels_last: bool = False) -> dict:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -128,7 +132,7 @@ def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_r
 
     real_make = D.make_prior
     if guidance == "zero123":  # the random XL network stands in for a checkpoint folder
-        prior = _random_xl(device, cuda_graph, prior_size)
+        prior = _random_xl(device, cuda_graph, prior_size, channels_last)
         D.make_prior = lambda gcfg, dev: prior
 
     # time every iteration through the optimiser's step (the end of an iteration). mean_rate: the device
@@ -176,7 +180,8 @@ def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_r
     total = (t_end - t0) if measured else setup + med * full_iters
     row = dict(preset=preset, kind=kind, device=device, res=res, shots=shots, iterations=iterations,
                full_iterations=full_iters, per_it_ms=med * 1e3, setup_s=setup, total_s=total, measured=measured,
-               guidance=guidance, cuda_graph=cuda_graph)
+               guidance=guidance, cuda_graph=cuda_graph, channels_last=channels_last,
+               cudnn_benchmark=bool(torch.backends.cudnn.benchmark))
     if "p" in prof_box:
         row["kernel_ms"], row["top"] = _kernel_table(prof_box["p"], profile)
         row["prof_wall_ms"] = prof_box["wall"] * 1e3
@@ -192,7 +197,9 @@ def e2e_markdown(rows: list[dict], device: torch.device) -> str:
     for r in rows:
         tot = f"{r['total_s'] / 60:.1f} min" if r["total_s"] > 120 else f"{r['total_s']:.1f} s"
         how = "measured" if r["measured"] else "extrapolated from {} iterations".format(r["iterations"])
-        g = r["guidance"] + (" (UNet as CUDA graph)" if r["guidance"] != "none" and r.get("cuda_graph") else "")
+        opts = [o for o, on in (("UNet as CUDA graph", r.get("cuda_graph")), ("channels-last", r.get("channels_last")),
+                                 ("cudnn.benchmark", r.get("cudnn_benchmark"))) if on and r["guidance"] != "none"]
+        g = r["guidance"] + (f" ({', '.join(opts)})" if opts else "")
         k = f"{r['kernel_ms']:.1f}" if "kernel_ms" in r else "–"
         busy = f"{100 * r['kernel_ms'] / r['prof_wall_ms']:.0f}%" if "kernel_ms" in r else "–"
         lines.append(f"| {r['kind']} | {r['shots']} | {g} | {r['per_it_ms']:.1f} | {k} | {busy} | {r['setup_s']:.1f} | "
@@ -233,11 +240,15 @@ def main(argv=None) -> None:
                    help="end to end: runs without guidance and/or with the random Zero123-XL-sized prior (default: both)")
     p.add_argument("--profile", type=int, default=0, help="profile the last K iterations of each run (torch profiler)")
     p.add_argument("--cuda-graph", action="store_true", help="end to end: replay the prior's UNet forward from a CUDA graph")
+    p.add_argument("--channels-last", action="store_true", help="end to end: the prior's UNet and VAE in channels-last layout")
+    p.add_argument("--cudnn-benchmark", action="store_true", help="torch.backends.cudnn.benchmark = True (autotuned convolutions)")
     p.add_argument("--prior-size", choices=["xl", "tiny"], default="xl", help="tiny: a test-sized network (CPU smoke runs only)")
     add_write_args(p)
     a = p.parse_args(argv)
     kinds = ["body", "hand"] if a.kind == "both" else [a.kind]
     root = Path(a.data) if a.data else Path(tempfile.mkdtemp(prefix="havefun-bench-"))
+    if a.cudnn_benchmark:
+        torch.backends.cudnn.benchmark = True
     if a.end_to_end:
         device = "cuda" if a.device == "cpu" and torch.cuda.is_available() else a.device
         rows = []
@@ -251,7 +262,7 @@ def main(argv=None) -> None:
                     with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "configs")):
                         its = int(compose("reconstruct", overrides=[f"subject={k}", "preset=paper", "data.subject_dir=x", "out_dir=y"]).optim.iterations)
                 r = run("paper", k, device, its, shots, root, guidance=g, profile=a.profile, cuda_graph=a.cuda_graph, mean_rate=True,
-                        prior_size=a.prior_size)
+                        prior_size=a.prior_size, channels_last=a.channels_last)
                 rows.append(r)
                 print(f"{k:5s} {shots} shots guidance={g:8s} {r['per_it_ms']:.1f} ms/it  setup {r['setup_s']:.1f} s  total "
                       f"{r['total_s']:.1f} s ({'measured' if r['measured'] else 'extrapolated'})"
