@@ -237,7 +237,7 @@ def animate(cfg: AnimateConfig) -> dict:
             checkpoint.
     """
     from havefun.avatar import Avatar
-    from havefun.io import write_json_atomic
+    from havefun.io import check_out_dir, ensure_dir, write_json_atomic
     from havefun.motion import contact_sheet, render_frames, render_motion, write_video
     from havefun.motion.video import fit_cameras
     from havefun.reconstruct import resolve_device
@@ -259,8 +259,10 @@ def animate(cfg: AnimateConfig) -> dict:
     motions = [m for m, _ in loaded]
     if avatar.method == "static":
         warnings.warn("animate: the 'static' baseline has no skinning of its own; it is driven with the template's transferred weights", stacklevel=2)
-    out_dir = Path(cfg.out_dir) if cfg.out_dir else run / "animate"
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = check_out_dir(cfg.out_dir if cfg.out_dir else run / "animate", app="animate", markers=("animate.json",),
+                            own=("*.mp4", "contact_sheet.png", "avatar.*"), inputs={f"bvh[{i}]": b for i, b in enumerate(cfg.bvh)},
+                            parents_ok={"run_dir": run})
+    ensure_dir(out_dir)
 
     # ---- once: extraction and skinning transfer
     _sync(device)
@@ -372,9 +374,11 @@ def animate(cfg: AnimateConfig) -> dict:
 
 
 def main() -> None:
+    from havefun.io import one_line_errors, require_arguments
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    require_arguments("animate", ["run_dir"], example="run_dir=results/reconstruct/RUN")
     import hydra
     from omegaconf import OmegaConf
 
@@ -382,11 +386,10 @@ def main() -> None:
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="animate")
     def _app(cfg) -> None:
-        try:
+        from havefun.reconstruct import ReconstructionError
+
+        with one_line_errors("animate", (EmptySurfaceError, ReconstructionError)):
             animate(OmegaConf.to_object(cfg))
-        except (FileNotFoundError, ValueError, EmptySurfaceError) as e:
-            print(f"animate: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
 
     _app()
 

@@ -151,7 +151,10 @@ class ReconstructConfig:
     threads: Optional[int] = 1  # torch intra-op threads on the CPU (None = torch's default). The ops are
     # small and Warp's CPU kernels are single-threaded: on the 2-core development machine 2 threads made an
     # iteration ~10x slower than 1 (OpenMP spinning against the Warp thread and other jobs).
-    resume: bool = True  # continue from out_dir/checkpoint.pt when it exists
+    # out_dir/checkpoint.pt: auto = resume it when it was made with the same settings (config hash, subject,
+    # shots, prior), else start over and say why; strict = resume a matching one, refuse any other;
+    # never = start over (true/false mean auto/never). See havefun/reconstruct.py and docs/RELIABILITY.md.
+    resume: str = "auto"
     progress: bool = True
     stop_after: Optional[int] = None  # stop (as if killed) after this many iterations (tests)
 
@@ -197,6 +200,8 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     # cfg.guidance (GuidanceConfig) validates itself when the config is instantiated
     if cfg.model.grid_shape not in ("cube", "box"):
         problems.append(f"model.grid_shape must be cube or box, got {cfg.model.grid_shape!r}")
+    if str(cfg.resume).strip().lower() not in ("auto", "strict", "never", "true", "false", "yes", "no"):
+        problems.append(f"resume must be auto, strict or never (or true/false), got {cfg.resume!r}")
     if cfg.device not in ("auto", "cpu", "cuda") and not cfg.device.startswith("cuda:"):
         problems.append(f"device must be auto, cpu, cuda or cuda:N, got {cfg.device!r}")
     if problems:

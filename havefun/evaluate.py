@@ -55,6 +55,10 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     from havefun.metrics import evaluate_views, image_grid, write_metrics_json
     from havefun.reconstruct import resolve_device
 
+    from havefun.io import check_out_dir, ensure_dir
+
+    if cfg.chunk < 1:
+        raise ValueError(f"chunk (views rendered per call) must be >= 1, got {cfg.chunk}")
     run = Path(cfg.run_dir)
     meta_path = run / "meta.json"
     if not (run / "avatar.pt").is_file():
@@ -63,9 +67,15 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     subject_dir = cfg.subject_dir or meta.get("subject")
     if not subject_dir:
         raise ValueError("evaluate: subject_dir is not given and the run's meta.json does not name it")
+    out_dir = check_out_dir(cfg.out_dir if cfg.out_dir else run / "eval", app="evaluate", markers=("metrics.json",),
+                            own=("eval_grid.png",), inputs={"subject_dir": subject_dir}, parents_ok={"run_dir": run})
     device = resolve_device(cfg.device)
     subject = load_subject(subject_dir, splits=("train", "eval"))
     avatar = Avatar.load(run / "avatar.pt", device=device, model_dir=cfg.model_dir)
+    if avatar.model.kind != subject.meta.kind or avatar.model.model_id != subject.meta.model:
+        made = f" (it was reconstructed from {meta['subject']})" if meta.get("subject") else ""
+        raise ValueError(f"the avatar in {run} is a {avatar.model.kind} avatar of the {avatar.model.model_id!r} model, but the subject at "
+                         f"{subject_dir} is a {subject.meta.kind} of the {subject.meta.model!r} model{made}; pass its own subject_dir")
     ev = subject.batch("eval", device=device)
     cams = ev["cameras"]
     with torch.no_grad():
@@ -88,8 +98,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
             u = torch.tensor(views, device=device)
             metrics[key] = evaluate_views(pred[u], ev["rgb"][u], ev["mask"][u], pred_mask=pmask[u])
             metrics[key]["views"] = views
-    out_dir = Path(cfg.out_dir) if cfg.out_dir else run / "eval"
-    out_dir.mkdir(parents=True, exist_ok=True)
+    ensure_dir(out_dir)
     grid = image_grid(pred.cpu(), ev["rgb"].cpu())
     with atomic_path(out_dir / "eval_grid.png") as tmp:
         iio.imwrite(tmp, grid)
@@ -103,19 +112,20 @@ register_configs()
 
 
 def main() -> None:
+    from havefun.io import one_line_errors, require_arguments
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    require_arguments("evaluate", ["run_dir"], example="run_dir=results/reconstruct/RUN")
     import hydra
     from omegaconf import OmegaConf
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="evaluate")
     def _app(cfg) -> None:
-        try:
+        from havefun.reconstruct import ReconstructionError
+
+        with one_line_errors("evaluate", (ReconstructionError,)):
             m = evaluate(OmegaConf.to_object(cfg))
-        except (FileNotFoundError, ValueError) as e:
-            print(f"evaluate: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
         print(json.dumps({k: v for k, v in m.items() if not isinstance(v, (list, dict))}, indent=1, default=str))
 
     _app()

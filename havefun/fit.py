@@ -4,7 +4,9 @@
 ``python -m havefun.fit preprocessed=OUT subject_dir=SUBJECT kind=body [height_m=1.75] [eval_from=BENCH_SUBJECT]``
 
 The subject (docs/DATA.md) is what ``havefun.reconstruct data.subject_dir=SUBJECT`` reads. See
-docs/PHOTOS.md.
+docs/PHOTOS.md. ``SUBJECT`` must be new, empty or a subject folder (``subject.json``), and not
+``preprocessed`` / ``eval_from`` nor inside or above them; it is replaced atomically, so a failed fit
+leaves an earlier subject as it was (docs/RELIABILITY.md).
 """
 
 from __future__ import annotations
@@ -33,7 +35,10 @@ def run(cfg: FitAppConfig):
     import torch
 
     from havefun.fitting.fit import fit_album
+    from havefun.io import check_out_dir
 
+    check_out_dir(cfg.subject_dir, app="fit", key="subject_dir", markers=("subject.json",),
+                  inputs={"preprocessed": cfg.preprocessed, "eval_from": cfg.eval_from})
     if cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))
     lib = FitConfig(**{f.name: getattr(cfg, f.name) for f in fields(FitConfig)})
@@ -52,16 +57,20 @@ _register()
 
 
 def main() -> None:
+    from havefun.io import one_line_errors, require_arguments
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    require_arguments("fit", ["preprocessed", "subject_dir"], example="preprocessed=OUT subject_dir=SUBJECT kind=body")
     import hydra
     from omegaconf import OmegaConf
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="fit")
     def _app(cfg) -> None:
-        try:
+        from havefun.data.loader import DatasetError
+
+        with one_line_errors("fit", (DatasetError,)):
             run(OmegaConf.to_object(cfg))
-        except ValueError as e:
-            print(f"fit: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
 
     _app()
 

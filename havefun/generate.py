@@ -5,6 +5,10 @@
 ``body_model=smplx`` / ``hand_model=mano`` (with ``model_dir=``) build the subject from the licensed
 SMPL-X / MANO model instead (same protocol; its parameters are then for that model).
 
+``out_dir`` must be new, empty or a subject folder (``subject.json``) that it then replaces
+(``overwrite=false`` refuses even that); it is written atomically, so a failed run leaves an earlier
+subject there as it was (docs/RELIABILITY.md).
+
 (``python -m havefun.data.benchmark`` generates whole splits from the command line.)
 """
 
@@ -33,7 +37,7 @@ class GenerateConfig:
     texture_resolution: int = 1024
     shading: bool = True
     noise_level: float = 0.0
-    overwrite: bool = True
+    overwrite: bool = True  # replace an earlier subject in out_dir (a folder with subject.json; never another folder)
     body_model: str = "anny"  # anny | smplx
     hand_model: str = "anny"  # anny | mano
     model_dir: Optional[str] = None  # folder with the SMPL-X / MANO files (default $HAVEFUN_MODEL_DIR)
@@ -45,9 +49,13 @@ def generate(cfg: GenerateConfig):
     from havefun.config import check_model_choice, model_kwargs
     from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject, subject_name, subject_seed
 
+    from havefun.io import check_out_dir
+
     problems = check_model_choice(cfg.body_model, cfg.hand_model, cfg.model_options)
     if problems:
         raise ValueError("invalid generate config: " + "; ".join(problems))
+    # a subject is replaced as a whole: only one this app wrote (subject.json), never someone else's folder
+    check_out_dir(cfg.out_dir, app="generate", markers=("subject.json",), inputs={"model_dir": cfg.model_dir})
     model = load_model(cfg.kind, **model_kwargs(cfg.kind, cfg.body_model, cfg.hand_model, cfg.model_dir, cfg.model_options))
 
     bcfg = BenchmarkConfig(kind=cfg.kind, resolution=cfg.resolution, supersample=cfg.supersample, n_eval=cfg.n_eval,
@@ -66,19 +74,20 @@ _register()
 
 
 def main() -> None:
+    from havefun.io import one_line_errors, require_arguments
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    require_arguments("generate", ["kind", "out_dir"], example="kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000")
     import hydra
     from omegaconf import OmegaConf
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="generate")
     def _app(cfg) -> None:
-        try:
+        from havefun.body import ModelFileError
+
+        with one_line_errors("generate", (ModelFileError,)):
             print(generate(OmegaConf.to_object(cfg)))
-        except ValueError as e:
-            print(f"generate: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
 
     _app()
 

@@ -4,7 +4,10 @@
 ``python -m havefun.preprocess photos=DIR out_dir=OUT kind=body [resolution=512] [fov_deg=50]``
 
 Exit status 0 when at least ``min_images`` photos are usable (the failed ones are listed on stderr
-and in ``OUT/preprocess.json``), 1 otherwise or on a bad input. See docs/PHOTOS.md.
+and in ``OUT/preprocess.json``), 1 otherwise or on a bad input. ``OUT`` must be new, empty or a
+preprocessed album (``preprocess.json``), and neither the photo folder, nor inside it, nor above it;
+a failing album never replaces a good one already in ``OUT``. See docs/PHOTOS.md and
+docs/RELIABILITY.md.
 """
 
 from __future__ import annotations
@@ -27,7 +30,10 @@ class PreprocessAppConfig(PreprocessConfig):
 
 def run(cfg: PreprocessAppConfig):
     from havefun.data.photos import preprocess_album
+    from havefun.io import check_out_dir
 
+    # the album is replaced as a whole: never over the photos, nor over a folder someone else wrote
+    check_out_dir(cfg.out_dir, app="preprocess", markers=("preprocess.json",), own=("images",), inputs={"photos": cfg.photos})
     lib = PreprocessConfig(**{f.name: getattr(cfg, f.name) for f in fields(PreprocessConfig)})
     results = preprocess_album(cfg.photos, cfg.out_dir, lib)
     ok = sum(r.ok for r in results)
@@ -48,6 +54,11 @@ _register()
 
 
 def main() -> None:
+    from havefun.io import one_line_errors, require_arguments
+    from havefun.io.signals import exit_on_sigterm
+
+    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    require_arguments("preprocess", ["photos", "out_dir"], example="photos=ALBUM out_dir=results/photos/me/preprocessed kind=body")
     import hydra
     from omegaconf import OmegaConf
 
@@ -55,11 +66,8 @@ def main() -> None:
     def _app(cfg) -> None:
         from havefun.data.mediapipe_env import MediapipeEnvError
 
-        try:
+        with one_line_errors("preprocess", (MediapipeEnvError,)):
             run(OmegaConf.to_object(cfg))
-        except (ValueError, MediapipeEnvError) as e:
-            print(f"preprocess: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
 
     _app()
 

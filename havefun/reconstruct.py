@@ -12,8 +12,15 @@ The run folder gets ``avatar.pt`` (the avatar checkpoint), ``config.yaml`` (the 
 ``losses.csv``, ``meta.json`` (perceptual term used, timings, sizes) and ``renders/`` (training
 views, prediction beside truth). ``checkpoint.pt`` is written every ``optim.checkpoint_every`` steps
 (atomically); a killed run started again with the same ``out_dir`` resumes from it and ends with
-the same result as an unbroken run. A NaN loss or an empty surface stops the run with a clear message
-and keeps the last good checkpoint.
+the same result as an unbroken run. The checkpoint is bound to what it computes: it stores a hash of
+the resolved config (less device, threads, logging, progress, ``out_dir``, ``tag`` and the other
+keys of :data:`NOT_HASHED`), of the subject's ``subject.json`` and its first ``data.shots`` training
+frames, and of the prior's checkpoint; a run whose hashes differ never resumes from it.
+``resume=auto`` (default) then starts over and says which settings changed, ``resume=strict``
+refuses, ``resume=never`` always starts over. Starting over removes the stale final artifacts of
+the earlier run first (``avatar.pt``, ``meta.json``, ``losses.csv``, ``renders/``), so they can
+never pass for the new run's. A NaN loss or an empty surface stops the run with a clear message and
+keeps the last good checkpoint. ``out_dir`` must be new, empty or a run folder (docs/RELIABILITY.md).
 """
 
 from __future__ import annotations
@@ -34,7 +41,19 @@ import torch.nn.functional as F
 from havefun.config import ReconstructConfig, register_configs, validate_reconstruct
 
 __all__ = ["reconstruct", "ReconstructionError", "main", "resolve_device", "prepare_views", "crop_views", "load_parametric_model",
-           "check_subject_model"]
+           "check_subject_model", "run_fingerprint", "NOT_HASHED", "RESUME_MODES"]
+
+#: config keys that do not change what a run computes: left out of the checkpoint's config hash
+#: (``data.subject_dir`` and ``guidance.checkpoint`` are hashed by content instead of by path)
+NOT_HASHED = ("out_dir", "tag", "device", "threads", "progress", "resume", "stop_after", "optim.log_every", "optim.render_every",
+              "optim.checkpoint_every", "data.subject_dir", "guidance.checkpoint")
+#: ``resume=``: auto (resume a matching checkpoint, else start over and say so), strict (resume a
+#: matching checkpoint, refuse any other), never (always start over)
+RESUME_MODES = ("auto", "strict", "never")
+#: the final artifacts of a run (removed before a run that starts over writes new ones)
+FINAL_ARTIFACTS = ("avatar.pt", "meta.json", "losses.csv", "renders")
+#: names a run folder holds (havefun.io.check_out_dir: a folder of only these is a run folder)
+RUN_FILES = ("checkpoint.pt", "config.yaml", *FINAL_ARTIFACTS, "eval", "animate", "reconstruct.log")
 
 
 class ReconstructionError(RuntimeError):
@@ -171,10 +190,70 @@ def _view_losses(out, tgt: dict, cfg, perceptual) -> dict[str, torch.Tensor]:
     return terms
 
 
-def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, gen_state) -> None:
-    from havefun.io import atomic_path
+def resume_mode(value) -> str:
+    """The ``resume=`` mode: auto | strict | never (``true`` / ``false`` mean auto / never)."""
+    v = str(value).strip().lower()
+    v = {"true": "auto", "false": "never", "yes": "auto", "no": "never"}.get(v, v)
+    if v not in RESUME_MODES:
+        raise ValueError(f"resume must be one of {', '.join(RESUME_MODES)} (or true/false), got {value!r}")
+    return v
+
+
+def run_fingerprint(cfg: ReconstructConfig) -> dict:
+    """What a run computes, as hashes: ``config`` (the resolved config less :data:`NOT_HASHED`),
+    ``subject`` (``subject.json`` and the first ``data.shots`` training frames, by content) and
+    ``prior`` (the guidance checkpoint, by content; None without one). ``items`` keeps the hashed
+    config keys, so that a mismatch can name what changed."""
+    from havefun.io.fingerprint import config_items, hash_files, hash_items, hash_path
+
+    items = config_items(cfg, exclude=NOT_HASHED)
+    root = Path(cfg.data.subject_dir)
+    files = [root / "subject.json"]
+    for k in range(int(cfg.data.shots)):
+        d = root / "train" / f"{k:04d}"
+        files += sorted(q for q in d.iterdir() if q.is_file() and not q.name.startswith("."))
+    prior = cfg.guidance.checkpoint if cfg.guidance.backend != "none" else None
+    return {"config": hash_items(items), "subject": hash_files(root, files), "prior": hash_path(prior), "items": items}
+
+
+def _fingerprint_mismatch(old: Optional[dict], new: dict) -> Optional[str]:
+    """None when ``old`` (a checkpoint's or meta.json's fingerprint) matches ``new``, else what differs."""
+    from havefun.io.fingerprint import diff_items
+
+    if not old:
+        return "it records no settings (written by an older havefun)"
+    why = []
+    if old.get("config") != new["config"]:
+        why.append("settings " + (diff_items(old.get("items") or {}, new["items"]) or "differ"))
+    if old.get("subject") != new["subject"]:
+        why.append("the subject's data (subject.json or its training frames) differ")
+    if old.get("prior") != new["prior"]:
+        why.append("the prior checkpoint differs")
+    return "; ".join(why) or None
+
+
+def _remove_stale(run_dir: Path, why: str) -> None:
+    """Remove an earlier run's checkpoint and final artifacts before starting over."""
+    import shutil
+
+    gone = []
+    for name in ("checkpoint.pt", *FINAL_ARTIFACTS, "eval", "animate"):
+        p = run_dir / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+            gone.append(name + "/")
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+            gone.append(name)
+    if gone:
+        print(f"[reconstruct] starting over in {run_dir} ({why}): removed the earlier run's {', '.join(gone)}", file=sys.stderr)
+
+
+def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, gen_state, fingerprint: Optional[dict] = None) -> None:
+    from havefun.io import save_torch
 
     state = {
+        "fingerprint": fingerprint,
         "step": step,
         "avatar": avatar.state(),
         "optimizer": opt.state_dict(),
@@ -182,8 +261,7 @@ def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, 
         "log": log_rows,
         "rng": gen_state,
     }
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
+    save_torch(state, path)
 
 
 def _write_renders(run_dir: Path, avatar, tgt: dict) -> None:
@@ -210,12 +288,17 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     from havefun.io import atomic_path, write_json_atomic
     from havefun.losses import Perceptual
 
+    from havefun.io import check_out_dir, ensure_dir
+
     validate_reconstruct(cfg)
+    mode = resume_mode(cfg.resume)
     device = resolve_device(cfg.device)
     if device.type == "cpu" and cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))
-    run_dir = Path(cfg.out_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = check_out_dir(cfg.out_dir, app="reconstruct", markers=("meta.json", "checkpoint.pt"), own=RUN_FILES,
+                            inputs={"data.subject_dir": cfg.data.subject_dir, "guidance.checkpoint": cfg.guidance.checkpoint,
+                                    "model_dir": cfg.model_dir})
+    ensure_dir(run_dir)
     t_start = time.time()
 
     try:
@@ -252,16 +335,43 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     ckpt_path = run_dir / "checkpoint.pt"
     log_rows: list[dict] = []
     start = 0
-    if cfg.resume and ckpt_path.is_file():
+    fingerprint = run_fingerprint(cfg)
+    state = None
+    if ckpt_path.is_file() and mode != "never":
         try:
             state = torch.load(ckpt_path, map_location=device, weights_only=False)
+        except Exception as e:  # noqa: BLE001
+            raise ReconstructionError(f"{ckpt_path} exists but cannot be read ({type(e).__name__}: {e}); delete it to start over") from e
+        why = _fingerprint_mismatch(state.get("fingerprint") if isinstance(state, dict) else None, fingerprint)
+        if why is not None:
+            if mode == "strict":
+                raise ReconstructionError(f"{ckpt_path} was made with other settings ({why}); resume=strict does not start over: "
+                                          "pass another out_dir, delete the checkpoint, or resume=auto")
+            state = None
+            _remove_stale(run_dir, why)
+    elif mode == "never" and ckpt_path.exists():
+        _remove_stale(run_dir, "resume=never")
+    elif ckpt_path.exists() and not ckpt_path.is_file():
+        raise ReconstructionError(f"{ckpt_path} is not a file; remove it")
+    if state is None:  # a finished run's artifacts of other settings (or of an unknown run) must not stay
+        meta_path = run_dir / "meta.json"
+        try:
+            old = json.loads(meta_path.read_text()).get("fingerprint") if meta_path.is_file() else None
+        except (OSError, ValueError, AttributeError):
+            old = None
+        if meta_path.exists() or (run_dir / "avatar.pt").exists():
+            why = _fingerprint_mismatch(old, fingerprint)
+            if why is not None:
+                _remove_stale(run_dir, why)
+    if state is not None:
+        try:
             avatar.load_state_dict({**{k: v for k, v in avatar.state_dict().items() if k.startswith("model.")}, **state["avatar"]["state_dict"]})
             opt.load_state_dict(state["optimizer"])
             sched.load_state_dict(state["scheduler"])
             gen.set_state(state["rng"])
             log_rows = state["log"]
             start = int(state["step"])
-            print(f"[reconstruct] resuming {run_dir} from step {start}", file=sys.stderr)
+            print(f"[reconstruct] resuming {run_dir} from step {start} (its checkpoint was made with the same settings)", file=sys.stderr)
         except Exception as e:  # noqa: BLE001
             raise ReconstructionError(f"{ckpt_path} exists but cannot be resumed ({type(e).__name__}: {e}); delete it to start over") from e
 
@@ -319,7 +429,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             log_rows.append(row)
             bar.set_postfix({k: f"{v:.4f}" for k, v in row.items() if k not in ("step", "verts")})
         if (step + 1) % cfg.optim.checkpoint_every == 0:
-            _save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state())
+            _save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state(), fingerprint)
             last_good = step + 1
     else:
         step = iters
@@ -346,6 +456,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         "seconds": time.time() - t_start,
         "mesh": {"verts": int(mesh.verts.shape[0]), "faces": int(mesh.faces.shape[0])},
         "train_resolution": tgt["cameras"].width,
+        "fingerprint": {k: v for k, v in fingerprint.items() if k != "items"},
     })
     return run_dir
 
@@ -419,30 +530,32 @@ def _hydra_main():
     import hydra
     from omegaconf import OmegaConf
 
+    from havefun.io import one_line_errors
+
     @hydra.main(version_base="1.3", config_path="../configs", config_name="reconstruct")
     def _app(cfg) -> None:
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
 
-        obj = OmegaConf.to_object(cfg)
-        hc = HydraConfig.get()
-        if hc.mode == RunMode.MULTIRUN:  # each job of a sweep gets its own run folder: out_dir/<overrides>
-            obj.out_dir = hc.runtime.output_dir
-            obj.tag = obj.tag or hc.job.override_dirname
-        try:
+        with one_line_errors("reconstruct", (ReconstructionError,)):
+            obj = OmegaConf.to_object(cfg)
+            hc = HydraConfig.get()
+            if hc.mode == RunMode.MULTIRUN:  # each job of a sweep gets its own run folder: out_dir/<overrides>
+                obj.out_dir = hc.runtime.output_dir
+                obj.tag = obj.tag or hc.job.override_dirname
             run = reconstruct(obj)
-        except (ReconstructionError, ValueError, FileNotFoundError) as e:
-            print(f"reconstruct: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
         print(run)
 
     return _app
 
 
 def main() -> None:
+    from havefun.io import require_arguments
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
+    # out_dir is Hydra's run folder: without it Hydra fails while resolving hydra.run.dir
+    require_arguments("reconstruct", ["out_dir", "data.subject_dir"], example="data.subject_dir=SUBJECT out_dir=results/run", run_dir="out_dir")
     _hydra_main()()
 
 

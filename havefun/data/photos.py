@@ -606,7 +606,8 @@ def preprocess_album(folder: str | os.PathLike, out_dir: str | os.PathLike, cfg:
 
     Every photo gets a :class:`PhotoResult`; a bad one carries its error and the others go on. The
     results are written to ``out_dir/preprocess.json`` (good and failed alike) before the check on
-    ``cfg.min_images``.
+    ``cfg.min_images``, unless the album fails that check and ``out_dir`` already holds a good
+    preprocessed album: that one is kept (a failed run never replaces a good result).
 
     Raises:
         AlbumError: the folder is missing or empty, or fewer than ``cfg.min_images`` photos are usable
@@ -674,11 +675,26 @@ def preprocess_album(folder: str | os.PathLike, out_dir: str | os.PathLike, cfg:
             "failed": {r.file: r.error for r in results if not r.ok},
             "images": [asdict(r) for r in results],
         }
+        if n_ok < cfg.min_images and _holds_good_album(dst):  # a failed run never replaces a good result
+            raise AlbumError(_too_few(folder, results, n_ok, cfg) + f"\n  (the earlier preprocessed album in {dst} is kept)")
         (tmp / "preprocess.json").write_text(json.dumps(summary, indent=1) + "\n")
     if n_ok < cfg.min_images:
-        lines = "\n".join(f"  {r.file}: {r.error}" for r in results if not r.ok)
-        raise AlbumError(f"{folder}: only {n_ok} of {len(results)} photos are usable, at least {cfg.min_images} needed:\n{lines}")
+        raise AlbumError(_too_few(folder, results, n_ok, cfg))
     return results
+
+
+def _too_few(folder, results, n_ok: int, cfg) -> str:
+    lines = "\n".join(f"  {r.file}: {r.error}" for r in results if not r.ok)
+    return f"{folder}: only {n_ok} of {len(results)} photos are usable, at least {cfg.min_images} needed:\n{lines}"
+
+
+def _holds_good_album(dst: Path) -> bool:
+    """Whether ``dst`` holds a preprocessed album with enough usable photos (its own min_images)."""
+    try:
+        meta = json.loads((dst / "preprocess.json").read_text())
+        return len(meta.get("ok") or []) >= int((meta.get("config") or {}).get("min_images", 1))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return False
 
 
 def _unpad(det, k: int, w: int, h: int):
