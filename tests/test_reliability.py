@@ -118,3 +118,125 @@ def test_changed_subject_data_starts_over(hand_subject, tmp_path, capsys):
     shutil.copy(hand_subject / "train" / "0000" / "mask.png", f)  # another training mask
     reconstruct(_cfg(subj, run, "stop_after=4"))
     assert "the subject's data" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ an app only replaces a folder it wrote
+def _app(module, *args, capsys=None):
+    """``python -m havefun.<module> ARGS`` in this process (Hydra parses sys.argv): (exit code, stderr lines)."""
+    import runpy
+    import warnings
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    old = sys.argv
+    sys.argv = [f"havefun.{module}", *map(str, args)]
+    code = 0
+    try:
+        GlobalHydra.instance().clear()
+        warnings.filterwarnings("ignore", message=".*found in sys.modules after import of package", category=RuntimeWarning)
+        runpy.run_module(f"havefun.{module}", run_name="__main__", alter_sys=True)
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else 1
+    finally:
+        sys.argv = old
+        GlobalHydra.instance().clear()
+    err = capsys.readouterr().err if capsys is not None else ""
+    return code, [ln for ln in err.splitlines() if ln.strip()]
+
+
+def _one_error(lines, app):
+    errs = [ln for ln in lines if ln.startswith(f"{app}: error:")]
+    assert len(errs) == 1 and not any("Traceback" in ln for ln in lines), lines
+    return errs[0]
+
+
+@pytest.fixture()
+def album(tmp_path):
+    """A folder of photos and an unrelated file beside it."""
+    import numpy as np
+    import PIL.Image
+
+    a = tmp_path / "photos" / "album"
+    a.mkdir(parents=True)
+    PIL.Image.fromarray(np.full((32, 32, 3), 200, np.uint8)).save(a / "me.jpg")
+    (tmp_path / "photos" / "notes.txt").write_text("unrelated")
+    return a
+
+
+def _tree(root):
+    return sorted((str(p.relative_to(root)), p.read_bytes() if p.is_file() else None) for p in root.rglob("*"))
+
+
+@pytest.mark.parametrize("where", ["album", "parent", "inside"])
+def test_preprocess_never_writes_over_its_photos(album, where, capsys):
+    """The issue's probes: out_dir=ALBUM deleted the photos; out_dir = the folder above the album
+    deleted the album and the file beside it; both exited 0."""
+    before = _tree(album.parent)
+    out = {"album": album, "parent": album.parent, "inside": album / "pre"}[where]
+    code, lines = _app("preprocess", f"photos={album}", f"out_dir={out}", "kind=body", capsys=capsys)
+    assert code == 1
+    msg = _one_error(lines, "preprocess")
+    assert {"album": "is the input photos=", "parent": "contains the input photos=", "inside": "lies inside the input photos="}[where] in msg
+    assert _tree(album.parent) == before
+
+
+def test_failing_album_keeps_the_earlier_good_result(tmp_path):
+    """The issue's probe: a re-run of a failing album replaced a good result with an empty one."""
+    from havefun.data.photos import AlbumError, PreprocessConfig, preprocess_album
+
+    out = tmp_path / "pre"
+    (out / "images" / "me").mkdir(parents=True)
+    (out / "images" / "me" / "rgb.png").write_bytes(b"good")
+    good = {"kind": "body", "ok": ["me"], "failed": {}, "config": {"min_images": 1}, "images": []}
+    (out / "preprocess.json").write_text(json.dumps(good))
+    before = _tree(out)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "a.jpg").write_bytes(b"junk")
+    with pytest.raises(AlbumError, match=r"(?s)only 0 of 1 photos are usable.*the earlier preprocessed album in .*pre is kept"):
+        preprocess_album(bad, out, PreprocessConfig(kind="body"), progress=False)
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "pre"]  # no temporary left
+
+
+def test_generate_replaces_only_a_subject(tmp_path, capsys):
+    """The issue's probe: generate out_dir=SOME_FOLDER deleted the folder's contents (overwrite=true by default)."""
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "thesis.tex").write_text("years of work")
+    code, lines = _app("generate", "kind=hand", f"out_dir={folder}", capsys=capsys)
+    assert code == 1
+    assert "holds files generate did not write (thesis.tex; no subject.json)" in _one_error(lines, "generate")
+    assert (folder / "thesis.tex").read_text() == "years of work"
+
+
+def test_fit_refuses_its_input_as_output(tmp_path, capsys):
+    pre = tmp_path / "pre"
+    pre.mkdir()
+    (pre / "preprocess.json").write_text("{}")
+    code, lines = _app("fit", f"preprocessed={pre}", f"subject_dir={pre}", "kind=body", capsys=capsys)
+    assert code == 1 and "subject_dir=" in _one_error(lines, "fit") and "is the input preprocessed=" in lines[-1]
+    code, lines = _app("fit", f"preprocessed={pre}", f"subject_dir={pre}/subject", "kind=body", capsys=capsys)
+    assert code == 1 and "lies inside the input preprocessed=" in _one_error(lines, "fit")
+    assert sorted(p.name for p in pre.iterdir()) == ["preprocess.json"]
+
+
+def test_reconstruct_out_dir_checks(hand_subject, tmp_path, capsys):
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "config.yaml").write_text("mine: true\n")
+    (foreign / "data.csv").write_text("1,2\n")
+    code, lines = _app("reconstruct", f"data.subject_dir={hand_subject}", f"out_dir={foreign}", "subject=hand", "preset=test",
+                       "data.shots=2", "progress=false", capsys=capsys)
+    assert code == 1 and "holds files reconstruct did not write (data.csv" in _one_error(lines, "reconstruct")
+    assert (foreign / "config.yaml").read_text() == "mine: true\n"
+    with pytest.raises(ValueError, match="lies inside the input data.subject_dir="):
+        reconstruct(_cfg(hand_subject, hand_subject / "run"))
+    # out_dir omitted: one line before Hydra (was "error during exception formatting" and 38 lines)
+    code, lines = _app("reconstruct", f"data.subject_dir={hand_subject}", capsys=capsys)
+    assert code == 1 and _one_error(lines, "reconstruct").startswith("reconstruct: error: out_dir is required")
+    # a file in the way of out_dir (EEXIST / ENOTDIR), before Hydra makes its run folder there
+    (tmp_path / "file").write_text("")
+    code, lines = _app("reconstruct", f"data.subject_dir={hand_subject}", f"out_dir={tmp_path / 'file' / 'run'}", capsys=capsys)
+    assert code == 1 and _one_error(lines, "reconstruct") == \
+        f"reconstruct: error: cannot write {tmp_path / 'file' / 'run'}: {tmp_path / 'file'} is a file, not a folder"

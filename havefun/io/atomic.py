@@ -13,6 +13,7 @@ is removed by :func:`remove_stale_temporaries` when the next job starts.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -35,11 +36,18 @@ def ensure_dir(path: str | os.PathLike) -> Path:
         err = diagnose(path, e)
         blocker = next((a for a in (path, *path.parents) if a.exists() and not a.is_dir()), None)
         if blocker is not None:
-            err = OutputError(path, f"{err.cause} ({blocker} is a file)", e.errno)
+            err = OutputError(path, f"{blocker} is a file, not a folder", e.errno)
         raise err from None
     if not path.is_dir():  # mkdir(exist_ok=True) passes over a file of that name on some systems
-        raise OutputError(path, "a file of that name is in the way (not a folder)")
+        raise OutputError(path, f"{path} is a file, not a folder", errno.ENOTDIR)
     return path
+
+
+def _ensure_parent(dst: Path) -> None:
+    try:
+        ensure_dir(dst.parent)
+    except OutputError as e:
+        raise OutputError(dst, e.cause, e.errno) from None
 
 
 _TORCH_WRITE = ("inline_container", "PytorchStreamWriter", "unexpected pos", "file write failed")
@@ -73,7 +81,7 @@ def atomic_path(dst: str | os.PathLike) -> Iterator[Path]:
     On an exception the temporary is removed and ``dst`` is left untouched.
     """
     dst = Path(dst)
-    ensure_dir(dst.parent)
+    _ensure_parent(dst)
     tmp = dst.with_name(f".{dst.stem}.{os.getpid()}.tmp{dst.suffix}")
     try:
         yield tmp
@@ -92,7 +100,7 @@ def atomic_path(dst: str | os.PathLike) -> Iterator[Path]:
 def atomic_dir(dst: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary directory; on success it replaces ``dst`` (an existing ``dst`` is removed)."""
     dst = Path(dst)
-    ensure_dir(dst.parent)
+    _ensure_parent(dst)
     tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
     try:
         if tmp.exists():
