@@ -503,9 +503,14 @@ def _avatar_config(cfg: ReconstructConfig):
 def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):
     if cfg.guidance.backend == "none":
         return None
+    import pickle
+
     from havefun.guidance.driver import SDSDriver
 
-    return SDSDriver(cfg, tgt, device)
+    try:
+        return SDSDriver(cfg, tgt, device)
+    except (FileNotFoundError, ValueError, pickle.UnpicklingError, EOFError) as e:
+        raise ReconstructionError(f"cannot load the guidance={cfg.guidance.backend} prior: {e}") from e
 
 
 def _write_losses(path: Path, rows: list[dict]) -> None:

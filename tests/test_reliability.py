@@ -240,3 +240,135 @@ def test_reconstruct_out_dir_checks(hand_subject, tmp_path, capsys):
     code, lines = _app("reconstruct", f"data.subject_dir={hand_subject}", f"out_dir={tmp_path / 'file' / 'run'}", capsys=capsys)
     assert code == 1 and _one_error(lines, "reconstruct") == \
         f"reconstruct: error: cannot write {tmp_path / 'file' / 'run'}: {tmp_path / 'file'} is a file, not a folder"
+
+
+# ------------------------------------------------------------------ the workflow
+def test_workflow_config_errors_are_one_line_at_dag_time(snakemake_tiny, tmp_path):
+    """Typos inside the *_overrides lists fail `snakemake -n` (they used to pass it and fail in the job's
+    log); a schema error names its key in one line instead of ~200 lines of schema."""
+    cases = [
+        ('reconstruct_overrides=["loss.lamda_sds=0.1"]',
+         "config reconstruct_overrides: the override 'loss.lamda_sds=0.1' does not fit python -m havefun.reconstruct: "
+         "Could not override 'loss.lamda_sds'. (Key 'lamda_sds' not in 'LossConfig')"),
+        ('animate_overrides=["resolution=32", "frame_stepp=8"]', "config animate_overrides: the override 'frame_stepp=8' does not fit"),
+        ("benchmark={body_subjects: 1, hand_subjects: 1, resolution: 8}",
+         "invalid workflow config at benchmark.resolution: 8 is less than the minimum of 16"),
+    ]
+    for arg, needle in cases:
+        r = snakemake_tiny.run(tmp_path, "-n", "--config", arg, timeout=600)
+        out = r.stdout + r.stderr
+        assert r.returncode != 0 and needle in out, out[-3000:]
+        assert len(out.splitlines()) < 15, out  # no schema dump, no long traceback
+
+
+def test_workflow_rerun_on_changed_params_starts_over(tiny_workflow, snakemake_tiny, tmp_path):
+    """The issue's probe: --config 'reconstruct_overrides=["loss.mask=0"]' re-ran the job ("Params have
+    changed"), the job resumed from the old checkpoint and the old avatar went into the tables under mask: 0."""
+    import shutil
+
+    wd = tmp_path / "wd"
+    shutil.copytree(tiny_workflow, wd, symlinks=True)
+    run = "results/reconstruct/hand_eval_000/havefun/2shot/base"
+    before = _state(wd / run / "checkpoint.pt")
+    assert before["step"] == before["fingerprint"]["items"]["optim.iterations"]  # a finished run
+    r = snakemake_tiny.run(wd, f"{run}/avatar.pt", "--config", 'reconstruct_overrides=["loss.mask=0"]', "--rerun-triggers", "params")
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    log = (wd / "results/logs/reconstruct/hand_eval_000/havefun_2shot_base.log").read_text()
+    assert "starting over" in log and "loss.mask" in log and "resuming" not in log
+    after = _state(wd / run / "checkpoint.pt")
+    assert after["fingerprint"]["items"]["loss.mask"] == 0.0 and after["fingerprint"]["config"] != before["fingerprint"]["config"]
+    meta = json.loads((wd / run / "meta.json").read_text())
+    assert meta["fingerprint"]["config"] == after["fingerprint"]["config"]
+
+
+# ------------------------------------------------------------------ one line naming the path and the cause
+@pytest.fixture(scope="module")
+def hand_run(hand_subject, tmp_path_factory):
+    return reconstruct(_cfg(hand_subject, tmp_path_factory.mktemp("run") / "run"))
+
+
+@pytest.fixture(scope="module")
+def body_subject(tmp_path_factory):
+    cfg = BenchmarkConfig(kind="body", resolution=48, supersample=1, n_train=1, n_eval=1, texture_resolution=64, noise=NoiseConfig(level=0.0))
+    return generate_subject(load_model("body"), "body", 23, tmp_path_factory.mktemp("subj") / "body", cfg)
+
+
+def _dead_pid():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_evaluate_user_errors_are_one_line(hand_run, body_subject, tmp_path, capsys):
+    cases = [
+        (["chunk=0"], "evaluate: error: chunk (views rendered per call) must be >= 1, got 0"),  # was "range() arg 3 must not be zero"
+        ([f"subject_dir={body_subject}"], f"evaluate: error: the avatar in {hand_run} is a hand avatar of the 'anny-hand' model, "
+                                          f"but the subject at {body_subject} is a body"),  # was a shape error about J=21
+        ([f"out_dir={hand_run}"], f"evaluate: error: out_dir={hand_run} is the input run_dir={hand_run}"),
+        ([f"subject_dir={body_subject}", f"out_dir={body_subject}/eval"], "lies inside the input subject_dir="),
+    ]
+    if not torch.cuda.is_available():  # ReconstructionError was not caught: a traceback
+        cases.append((["device=cuda"], "evaluate: error: device=cuda requested but CUDA is not available"))
+    for args, needle in cases:
+        code, lines = _app("evaluate", f"run_dir={hand_run}", f"out_dir={tmp_path / 'eval'}", *args, capsys=capsys)
+        assert code == 1 and needle in _one_error(lines, "evaluate"), lines
+    code, lines = _app("evaluate", capsys=capsys)
+    assert code == 1 and _one_error(lines, "evaluate").startswith("evaluate: error: run_dir is required")
+
+
+def test_write_failures_in_reconstruct_evaluate_animate(hand_subject, hand_run, tmp_path, monkeypatch, capsys):
+    """Disk full, read-only, file in the way: one line naming the path (a full disk showed only
+    "enforce fail at inline_container.cc:672 unexpected pos"); the earlier result stays."""
+    import havefun.io.atomic as A
+
+    real_save = torch.save
+
+    def full(obj, f, *a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(torch, "save", full)
+    run = tmp_path / "run"
+    code, lines = _app("reconstruct", f"data.subject_dir={hand_subject}", f"out_dir={run}", "subject=hand", "preset=test", "data.shots=2",
+                       "progress=false", capsys=capsys)
+    assert code == 1 and _one_error(lines, "reconstruct") == f"reconstruct: error: cannot write {run / 'checkpoint.pt'}: No space left on device"
+    assert not list(run.glob(".*tmp*"))
+    monkeypatch.setattr(torch, "save", real_save)
+
+    real_replace = os.replace
+
+    def read_only(src, dst):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(src))
+
+    monkeypatch.setattr(A.os, "replace", read_only)
+    code, lines = _app("evaluate", f"run_dir={hand_run}", f"out_dir={tmp_path / 'eval'}", capsys=capsys)
+    assert code == 1 and _one_error(lines, "evaluate") == f"evaluate: error: cannot write {tmp_path / 'eval' / 'eval_grid.png'}: Read-only file system"
+    out = tmp_path / "animate"
+    out.mkdir()
+    stale = out / f".walk.{_dead_pid()}.tmp.mp4"  # left by a killed animation
+    stale.write_bytes(b"half")
+    code, lines = _app("animate", f"run_dir={hand_run}", f"out_dir={out}", "motions=[]", "turntable=false", "export=false", "resolution=32",
+                       capsys=capsys)
+    assert code == 1 and _one_error(lines, "animate") == f"animate: error: cannot write {out / 'animate.json'}: Read-only file system"
+    assert not stale.exists()  # removed when the job started
+    monkeypatch.setattr(A.os, "replace", real_replace)
+    (tmp_path / "file").write_text("")
+    code, lines = _app("animate", f"run_dir={hand_run}", f"out_dir={tmp_path / 'file' / 'animate'}", "motions=[]", "turntable=false",
+                       "export=false", capsys=capsys)
+    assert code == 1 and "file is a file, not a folder" in _one_error(lines, "animate")
+    if not torch.cuda.is_available():
+        code, lines = _app("animate", f"run_dir={hand_run}", "device=cuda", capsys=capsys)
+        assert code == 1 and "device=cuda requested but CUDA is not available" in _one_error(lines, "animate")
+
+
+def test_bad_prior_checkpoint_is_one_line_with_the_right_hint(hand_subject, tmp_path, capsys):
+    garbage = tmp_path / "prior.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    base = [f"data.subject_dir={hand_subject}", "subject=hand", "preset=test", "data.shots=2", "progress=false", "guidance=own"]
+    code, lines = _app("reconstruct", *base, f"out_dir={tmp_path / 'a'}", f"guidance.checkpoint={garbage}", capsys=capsys)
+    msg = _one_error(lines, "reconstruct")  # was an UnpicklingError traceback
+    assert code == 1 and f"'{garbage}' is not a readable checkpoint" in msg
+    assert f"train one: python -m havefun.guidance.train_prior kind=hand out={garbage}" in msg
+    missing = tmp_path / "none.pt"
+    code, lines = _app("reconstruct", *base, f"out_dir={tmp_path / 'b'}", f"guidance.checkpoint={missing}", capsys=capsys)
+    msg = _one_error(lines, "reconstruct")  # was "train_prior --kind hand --out PATH", wrong syntax and kind
+    assert code == 1 and f"python -m havefun.guidance.train_prior kind=hand out={missing}" in msg

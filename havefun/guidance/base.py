@@ -503,8 +503,9 @@ class GraphedForward:
 
 
 # ------------------------------------------------------------------------------------------ factory
-def make_prior(cfg: GuidanceConfig, device: Union[str, torch.device] = "cpu") -> Optional[ViewConditionedPrior]:
-    """Load the prior ``cfg`` names on ``device`` (None for ``backend="none"``)."""
+def make_prior(cfg: GuidanceConfig, device: Union[str, torch.device] = "cpu", kind: Optional[str] = None) -> Optional[ViewConditionedPrior]:
+    """Load the prior ``cfg`` names on ``device`` (None for ``backend="none"``); ``kind`` (body | hand)
+    makes the messages about a missing own prior name the right training command."""
     if cfg.backend == "none":
         return None
     if cfg.backend == "zero123":
@@ -515,6 +516,6 @@ def make_prior(cfg: GuidanceConfig, device: Union[str, torch.device] = "cpu") ->
     if cfg.backend == "own":
         from havefun.guidance.own_prior import OwnPrior
 
-        return OwnPrior.from_checkpoint(cfg.checkpoint, device=device, precision=cfg.precision,
+        return OwnPrior.from_checkpoint(cfg.checkpoint, device=device, kind=kind, precision=cfg.precision,
                                         weighting=cfg.weighting, grad_clip=cfg.grad_clip, cuda_graph=cfg.cuda_graph)
     raise ValueError(f"make_prior(): unknown backend {cfg.backend!r}")  # pragma: no cover (validated)

@@ -54,7 +54,7 @@ class SDSDriver:
         g: GuidanceConfig = cfg.guidance
         self.gcfg = replace(g, lambda_sds=cfg.loss.lambda_sds if cfg.loss.lambda_sds is not None else g.lambda_sds)
         self.device = torch.device(device)
-        self.prior = make_prior(self.gcfg, self.device)
+        self.prior = make_prior(self.gcfg, self.device, kind=getattr(cfg, "kind", None))
         shots = int(cfg.data.shots)
         self.lambda_sds = float(self.gcfg.lambda_sds) if self.gcfg.lambda_sds is not None else default_lambda_sds(shots)
         if getattr(self.prior, "reframes_reference", False) and tgt.get("mask") is not None:

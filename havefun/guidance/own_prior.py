@@ -307,15 +307,29 @@ def save_checkpoint(path: Union[str, Path], net: OwnPriorUNet, ema: Optional[dic
     return path
 
 
-def load_checkpoint(path: Union[str, Path], use_ema: bool = True) -> tuple[OwnPriorUNet, dict]:
-    """``(net, metadata)`` from a checkpoint file (EMA weights when present and ``use_ema``), on the CPU."""
+def train_hint(path, kind: Optional[str] = None) -> str:
+    """The command that trains a prior checkpoint at ``path`` (for ``kind``; both kinds when None)."""
+    return f"python -m havefun.guidance.train_prior kind={kind or 'body|hand'} out={path}"
+
+
+def load_checkpoint(path: Union[str, Path], use_ema: bool = True, kind: Optional[str] = None) -> tuple[OwnPriorUNet, dict]:
+    """``(net, metadata)`` from a checkpoint file (EMA weights when present and ``use_ema``), on the CPU.
+
+    Raises:
+        FileNotFoundError: no such file; ValueError: not a readable checkpoint of this prior. Both
+            messages name the file and the command that trains one (for ``kind``, when given).
+    """
     p = Path(path)
     if not p.is_file():
-        raise FileNotFoundError(f"OwnPrior: checkpoint file {str(p)!r} does not exist "
-                                "(train one: python -m havefun.guidance.train_prior --kind hand --out PATH)")
-    obj = torch.load(str(p), map_location="cpu", weights_only=False)
+        raise FileNotFoundError(f"OwnPrior: checkpoint file {str(p)!r} does not exist (train one: {train_hint(p, kind)})")
+    try:
+        obj = torch.load(str(p), map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 - UnpicklingError, EOFError, RuntimeError of a truncated zip...
+        why = " ".join(str(e).split())[:160] or type(e).__name__
+        raise ValueError(f"OwnPrior: {str(p)!r} is not a readable checkpoint ({type(e).__name__}: {why}); "
+                         f"train one: {train_hint(p, kind)}") from None
     if not isinstance(obj, dict) or obj.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"OwnPrior: {str(p)!r} is not a {CHECKPOINT_FORMAT} checkpoint")
+        raise ValueError(f"OwnPrior: {str(p)!r} is not a {CHECKPOINT_FORMAT} checkpoint (train one: {train_hint(p, kind)})")
     net = OwnPriorUNet(OwnPriorConfig(**obj["model_config"]))
     sd = obj["ema_state_dict"] if (use_ema and obj.get("ema_state_dict")) else obj["state_dict"]
     net.load_state_dict(sd)
@@ -369,8 +383,8 @@ class OwnPrior(nn.Module):
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, Path], device: Union[str, torch.device] = "cpu", use_ema: bool = True,
-                        **kw) -> "OwnPrior":
-        net, meta = load_checkpoint(path, use_ema=use_ema)
+                        kind: Optional[str] = None, **kw) -> "OwnPrior":
+        net, meta = load_checkpoint(path, use_ema=use_ema, kind=kind)
         return cls(net, metadata=meta, **kw).to(device)
 
     @property

@@ -76,7 +76,7 @@ def check_out_dir(
         OutputError: a file is in the way of ``out_dir``.
     """
     if out_dir is None or str(out_dir) == "":
-        raise OutDirError(f"{app}: {key} is empty; pass {key}=FOLDER")
+        raise OutDirError(f"{key} is empty; pass {key}=FOLDER")
     out = Path(out_dir)
     res = _resolve(out)
     for table, inside_ok in ((inputs or {}, False), (parents_ok or {}, True)):
@@ -85,12 +85,12 @@ def check_out_dir(
                 continue
             q = _resolve(p)
             if res == q:
-                raise OutDirError(f"{app}: {key}={out} is the input {name}={p}; write the output to another folder")
+                raise OutDirError(f"{key}={out} is the input {name}={p}; write the output to another folder")
             if q.is_relative_to(res):
-                raise OutDirError(f"{app}: {key}={out} contains the input {name}={p} (replacing it would delete that input); "
+                raise OutDirError(f"{key}={out} contains the input {name}={p} (replacing it would delete that input); "
                                   "write the output to another folder")
             if not inside_ok and res.is_relative_to(q):
-                raise OutDirError(f"{app}: {key}={out} lies inside the input {name}={p}; write the output outside it")
+                raise OutDirError(f"{key}={out} lies inside the input {name}={p}; write the output outside it")
     # a file in the way of the folder or of one above it
     for anc in (res, *res.parents):
         if anc.exists():
@@ -108,7 +108,7 @@ def check_out_dir(
             if foreign:
                 shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
                 raise OutDirError(
-                    f"{app}: {key}={out} holds files {app} did not write ({shown}; no {' or '.join(markers)}); "
+                    f"{key}={out} holds files {app} did not write ({shown}; no {' or '.join(markers)}); "
                     "pass an empty or new folder (or delete that one yourself)"
                 )
         if clean:

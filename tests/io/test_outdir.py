@@ -34,7 +34,7 @@ def test_only_own_or_empty_folders_are_replaced(tmp_path):
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("years of work")
-    with pytest.raises(OutDirError, match=r"generate: out_dir=.*foreign holds files generate did not write \(thesis.tex; no subject.json\)"):
+    with pytest.raises(OutDirError, match=r"^out_dir=.*foreign holds files generate did not write \(thesis.tex; no subject.json\)"):
         check_out_dir(foreign, app="generate", markers=("subject.json",))
     (foreign / "subject.json").write_text("{}")
     check_out_dir(foreign, app="generate", markers=("subject.json",))  # carries the marker: ours

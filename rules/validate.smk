@@ -1,0 +1,110 @@
+# Checks of the workflow's config when the DAG is built (functions only; workflow/Snakefile calls them):
+# the schema, with one line naming the bad key (Snakemake's own validate() prints ~200 lines of
+# schema after it), and the apps' extra Hydra overrides (`*_overrides` lists) composed against the
+# apps' schemas, so that `snakemake -n` catches a typo instead of the job's log. docs/RELIABILITY.md.
+import os
+import sys
+
+
+def validate_config_schema(cfg, schema_path):
+    """Validate ``cfg`` against the JSON schema at ``schema_path``; a ValueError names the first bad
+    key and what is wrong with it. (Defaults are then filled by Snakemake's validate().)"""
+    import jsonschema
+    import yaml
+
+    with open(schema_path) as f:
+        schema = yaml.safe_load(f)
+    validator = jsonschema.Draft202012Validator(schema)
+    err = jsonschema.exceptions.best_match(validator.iter_errors(cfg))
+    if err is None:
+        return
+    key = ".".join(str(p) for p in err.absolute_path) or "(top level)"
+    msg = " ".join(err.message.split())
+    if len(msg) > 300:
+        msg = msg[:300] + "..."
+    raise ValueError(f"invalid workflow config at {key}: {msg} (schema: workflow/schemas/{os.path.basename(schema_path)})")
+
+
+def _override_lists(cfg):
+    """``(where, app, base overrides, extra overrides)`` of every non-empty ``*_overrides`` list."""
+    out = []
+    preset = cfg.get("preset", "default")
+    if cfg.get("reconstruct_overrides"):
+        for kind in ("body", "hand"):
+            out.append(("reconstruct_overrides", "reconstruct", [f"subject={kind}", f"preset={preset}", "data.subject_dir=S", "out_dir=R"],
+                        cfg["reconstruct_overrides"]))
+    if cfg.get("animate_overrides"):
+        out.append(("animate_overrides", "animate", ["run_dir=R"], cfg["animate_overrides"]))
+    p = cfg.get("photos") or {}
+    kind = p.get("kind", "body")
+    if p.get("preprocess_overrides"):
+        out.append(("photos.preprocess_overrides", "preprocess", [f"kind={kind}", "photos=P", "out_dir=O"], p["preprocess_overrides"]))
+    if p.get("fit_overrides"):
+        out.append(("photos.fit_overrides", "fit", [f"kind={kind}", "preprocessed=P", "subject_dir=S"], p["fit_overrides"]))
+    if p.get("reconstruct_overrides"):
+        out.append(("photos.reconstruct_overrides", "reconstruct", [f"subject={kind}", f"preset={preset}", "data.subject_dir=S", "out_dir=R"],
+                    list(cfg.get("reconstruct_overrides", [])) + list(p["reconstruct_overrides"])))
+    return out
+
+
+def _first_line(e):
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return lines[0] if lines else type(e).__name__
+
+
+def _compose_app(app, overrides):
+    """Compose ``app``'s config with ``overrides`` and run its value checks (raises on a problem)."""
+    from hydra import compose
+    from omegaconf import OmegaConf
+
+    obj = OmegaConf.to_object(compose(app, overrides=overrides))
+    if app == "reconstruct":
+        from havefun.config import validate_reconstruct
+
+        validate_reconstruct(obj)
+    elif app == "animate":
+        from havefun.animate import _validate
+
+        _validate(obj)
+
+
+def check_app_overrides(cfg, configs_dir):
+    """Compose every ``*_overrides`` list of ``cfg`` against its app's Hydra schema; a ValueError
+    names the list, the override and the reason in one line. Skipped (with a note) where the havefun
+    package cannot be imported by Snakemake itself (e.g. a bare Snakemake with --use-conda)."""
+    lists = _override_lists(cfg)
+    if not lists:
+        return
+    try:
+        from hydra import initialize_config_dir
+        from hydra.core.global_hydra import GlobalHydra
+
+        import havefun.animate  # noqa: F401  (each app registers its schema on import)
+        import havefun.fit  # noqa: F401
+        import havefun.preprocess  # noqa: F401
+        from havefun.config import register_configs
+    except ImportError as e:
+        print(f"note: the *_overrides lists are not checked before the jobs run (cannot import havefun here: {e})", file=sys.stderr)
+        return
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(version_base="1.3", config_dir=os.path.abspath(configs_dir)):
+        for where, app, base, extra in lists:
+            extra = [str(o) for o in extra]
+            try:
+                _compose_app(app, base + extra)
+                continue
+            except Exception as e:  # noqa: BLE001 - find the override at fault, then say it in one line
+                err = e
+            bad = None
+            for i in range(len(extra)):
+                try:
+                    _compose_app(app, base + extra[: i + 1])
+                except Exception as e:  # noqa: BLE001
+                    bad, err = extra[i], e
+                    break
+            cause = _first_line(err)
+            if err.__cause__ is not None and _first_line(err.__cause__) not in cause:
+                cause += f" ({_first_line(err.__cause__)})"
+            what = f"the override {bad!r}" if bad is not None else f"the overrides {extra}"
+            raise ValueError(f"config {where}: {what} does not fit python -m havefun.{app}: {cause}")
