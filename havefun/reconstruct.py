@@ -503,14 +503,11 @@ def _avatar_config(cfg: ReconstructConfig):
 def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):
     if cfg.guidance.backend == "none":
         return None
-    import pickle
-
     from havefun.guidance.driver import SDSDriver
 
-    try:
-        return SDSDriver(cfg, tgt, device)
-    except (FileNotFoundError, ValueError, pickle.UnpicklingError, EOFError) as e:
-        raise ReconstructionError(f"cannot load the guidance={cfg.guidance.backend} prior: {e}") from e
+    # a missing or unreadable prior raises FileNotFoundError / ValueError naming the file and the
+    # train_prior command for this kind (the app prints it as one line)
+    return SDSDriver(cfg, tgt, device)
 
 
 def _write_losses(path: Path, rows: list[dict]) -> None:

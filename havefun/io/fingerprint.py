@@ -60,7 +60,7 @@ def hash_files(root, files: Iterable) -> str:
     return h.hexdigest()
 
 
-def hash_path(path, max_bytes: int = 1 << 30) -> Optional[str]:
+def hash_path(path, max_bytes: int = 256 << 20) -> Optional[str]:
     """A fingerprint of a file or folder: the SHA-256 of its contents (files up to ``max_bytes``
     together), else of the names, sizes and modification times; None when it does not exist."""
     if path is None:
