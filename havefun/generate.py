@@ -28,7 +28,7 @@ __all__ = ["GenerateConfig", "main"]
 @dataclass
 class GenerateConfig:
     kind: str = MISSING  # body | hand
-    split: str = "eval"  # eval | prior
+    split: str = "eval"  # eval (reported tables) | val (tuning) | prior (the diffusion prior), docs/DATA.md
     index: int = 0
     out_dir: str = MISSING
     resolution: int = 512

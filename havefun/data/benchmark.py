@@ -16,14 +16,16 @@ sphere-distributed viewpoints.
   box-downsampled, on a plain white background, with Lambertian shading under fixed world lights
   (on by default: real photos mix albedo and illumination).
 * **Simulated estimator inputs** (``noise_level`` scales every term; 0 gives exact truth):
-  masks with smooth boundary errors, blurred/noisy/tilted normal maps, scale-free depth (an unknown
+  masks with smooth boundary errors of a few pixels, over-smoothed normal maps with a smooth error
+  field (~20° mean angular error at level 1, as monocular estimators), scale-free depth (an unknown
   affine function of z plus smooth low-frequency error, ``depth_kind = "relative"``), and body-model
-  parameters with fitting error (pose, translation and shape noise). The exact values are kept in
+  parameters with fitting error (pose, translation per image; shape once per subject). The exact values are kept in
   each frame's ``extra["truth"]``.
 
-Deterministic from the seed. Evaluation identities use seeds ``EVAL_SEED_BASE + i`` and the prior
-split (for training the view-conditioned diffusion prior, never evaluated on) uses
-``PRIOR_SEED_BASE + i``: disjoint ranges.
+Deterministic from the seed. Three disjoint splits of identities (docs/DATA.md): ``eval``
+(``EVAL_SEED_BASE + i``) only for the reported tables, ``val`` (``VAL_SEED_BASE + i``) for every
+choice of a default or a hyper-parameter, and ``prior`` (``PRIOR_SEED_BASE + i``) for training the
+view-conditioned diffusion prior, never evaluated on.
 """
 
 from __future__ import annotations
@@ -47,7 +49,9 @@ __all__ = [
     "BenchmarkConfig",
     "TRAIN_AZIMUTHS",
     "EVAL_SEED_BASE",
+    "VAL_SEED_BASE",
     "PRIOR_SEED_BASE",
+    "SPLITS",
     "subject_seed",
     "subject_name",
     "generate_subject",
@@ -62,24 +66,35 @@ __all__ = [
 TRAIN_AZIMUTHS = (0.0, 180.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0)
 EVAL_POLAR_RANGE = (30.0, 150.0)  # the evaluation views' band of polar angles (havefun.render.sphere_cameras)
 EVAL_SEED_BASE = 1000
+VAL_SEED_BASE = 200_000
 PRIOR_SEED_BASE = 500_000
+#: split -> seed base; the ranges are disjoint for up to 199,000 identities per split
+SPLITS = {"eval": EVAL_SEED_BASE, "val": VAL_SEED_BASE, "prior": PRIOR_SEED_BASE}
 MODEL_IDS = {"body": "anny-body", "hand": "anny-hand"}
 SOURCES = {"body": "fs-anny-body", "hand": "fs-anny-hand"}
 
 
 @dataclass
 class NoiseConfig:
-    """Simulated estimator noise; every term is multiplied by ``level`` (0 = exact truth)."""
+    """Simulated estimator noise; every term is multiplied by ``level`` (0 = exact truth).
+
+    Level 1 aims at what real estimators give (docs/DATA.md has the review and the measured
+    errors): monocular normals off by ~20° on average (smooth, over-smoothed, wrong in the large
+    rather than per pixel), depth known only up to an unknown scale and shift with a smooth error of
+    a few cm, masks whose boundary is off by a few pixels, a fitted pose off by a few degrees per
+    joint and shape and translation off by a few cm.
+    """
 
     level: float = 1.0
-    mask_boundary: float = 0.003  # typical boundary displacement, as a fraction of the image size (1.5 px at 512²)
-    normal_blur: float = 0.003  # blur sigma of the normal maps, fraction of the image size
-    normal_sigma: float = 0.04  # per-pixel noise on each normal component
-    normal_tilt_deg: float = 3.0  # a global bias rotation of the whole normal map
-    depth_error_rel: float = 0.01  # smooth depth error as a fraction of the camera distance
-    pose_sigma_deg: float = 1.0  # fitting error per bone (a random rotation composed onto each bone)
-    transl_sigma_m: float = 0.01  # in metres for bodies; scaled by the subject size for hands
-    shape_sigma: float = 0.02
+    mask_boundary: float = 0.012  # blur scale of the boundary error, fraction of the image size (about 3 px of boundary error at 512², 0.8 px at 128²)
+    normal_blur: float = 0.008  # blur sigma of the normal maps (estimators are over-smooth), fraction of the image size
+    normal_field: float = 0.45  # amplitude of a smooth random vector field added to the unit normals (the bulk of the ~20° error)
+    normal_sigma: float = 0.05  # per-pixel noise on each normal component
+    normal_tilt_deg: float = 5.0  # a global bias rotation of the whole normal map
+    depth_error_rel: float = 0.02  # smooth depth error as a fraction of the camera distance (±6 cm peak at 3.2 m)
+    pose_sigma_deg: float = 2.0  # fitting error per bone and axis (a random rotation composed onto each bone; ~3° per joint)
+    transl_sigma_m: float = 0.02  # per image, in metres for bodies; scaled by the subject size (0.1) for hands
+    shape_sigma: float = 0.02  # one error per subject on each shape parameter (Anny phenotypes in [0, 1]; SMPL: times shape_scale)
 
 
 @dataclass
@@ -119,11 +134,12 @@ def _source(model, kind: str) -> str:
 
 
 def subject_seed(split: str, index: int) -> int:
-    if split == "eval":
-        return EVAL_SEED_BASE + int(index)
-    if split == "prior":
-        return PRIOR_SEED_BASE + int(index)
-    raise ValueError(f"subject_seed(): split must be 'eval' or 'prior', got {split!r}")
+    """The identity seed of subject ``index`` of ``split`` (``eval`` | ``val`` | ``prior``)."""
+    if split not in SPLITS:
+        raise ValueError(f"subject_seed(): split must be one of {sorted(SPLITS)}, got {split!r}")
+    if not 0 <= int(index) < 199_000:
+        raise ValueError(f"subject_seed(): index must be in [0, 199000) so that the splits stay disjoint, got {index}")
+    return SPLITS[split] + int(index)
 
 
 def subject_name(kind: str, split: str, index: int) -> str:
@@ -254,8 +270,11 @@ def _simulate_estimates(maps: dict, i: int, cam_dist: float, rng: np.random.Gene
     soft = cv2.GaussianBlur(mask[..., 0], (0, 0), max(px, 0.3))
     thr = 0.5 + 0.35 * _smooth_field(rng, h, w)
     est_mask = (soft > np.clip(thr, 0.05, 0.95)).astype(np.float32)[..., None]
-    # normals: blur, per-pixel noise, a global tilt
+    # normals: blur, a smooth random vector field (low-frequency error), per-pixel noise, a global tilt
     n = cv2.GaussianBlur(normal, (0, 0), max(noise.normal_blur * L * max(h, w), 0.3))
+    n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-8)
+    field = np.stack([_smooth_field(rng, h, w, 8) for _ in range(3)], axis=-1)
+    n = n + noise.normal_field * L * field
     n = n + rng.normal(scale=noise.normal_sigma * L, size=n.shape).astype(np.float32)
     ang = math.radians(noise.normal_tilt_deg * L)
     axis = rng.normal(size=3)
@@ -279,20 +298,29 @@ def _simulate_estimates(maps: dict, i: int, cam_dist: float, rng: np.random.Gene
     return {"mask": est_mask, "normal": n.astype(np.float32), "depth": rel[..., None], "depth_kind": "relative"}
 
 
-def _noisy_params(pose, transl, shape, rng, noise: NoiseConfig, size_m: float, shape_scale: float = 1.0, shape_range=(0.0, 1.0)):
+def _noisy_params(pose, transl, rng, noise: NoiseConfig, size_m: float):
     from havefun.data.poses import _matrix_to_rotvec, _rotvec_to_matrix
 
     L = float(noise.level)
     if L <= 0:
-        return pose.clone(), transl.clone(), shape.clone()
+        return pose.clone(), transl.clone()
     p = pose.double().numpy().copy()
     sig = math.radians(noise.pose_sigma_deg) * L
     for b in range(p.shape[0]):
         d = rng.normal(scale=sig, size=3)
         p[b] = _matrix_to_rotvec(_rotvec_to_matrix(d) @ _rotvec_to_matrix(p[b]))
     t = transl.numpy() + rng.normal(scale=noise.transl_sigma_m * L * size_m, size=3)
+    return torch.from_numpy(p).float(), torch.from_numpy(t).float()
+
+
+def _noisy_shape(shape, rng, noise: NoiseConfig, shape_scale: float = 1.0, shape_range=(0.0, 1.0)) -> torch.Tensor:
+    """The subject's shape as a fitter would report it: one error for the whole subject (a fit
+    estimates one shape from all the images), clipped to the model's range."""
+    L = float(noise.level)
+    if L <= 0:
+        return shape.clone()
     s = np.clip(shape.numpy() + rng.normal(scale=noise.shape_sigma * L, size=shape.shape) * shape_scale, *shape_range)
-    return torch.from_numpy(p).float(), torch.from_numpy(t).float(), torch.from_numpy(s).float()
+    return torch.from_numpy(s).float()
 
 
 def _fitting_radius(points: torch.Tensor, centre: torch.Tensor, polar, azim, fov_y_deg: float, margin: float = 1.08) -> torch.Tensor:
@@ -366,8 +394,7 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
         maps = render_truth(model, ident, pose, expr if expr.numel() else None, cams, cfg)
         est = _simulate_estimates(maps, 0, radius, rng_noise, cfg.noise)
         transl = torch.zeros(3)
-        n_pose, n_transl, n_shape = _noisy_params(pose, transl, ident.shape, rng_noise, cfg.noise, size_m,
-                                                  getattr(model, "shape_scale", 1.0), getattr(model, "shape_range", (0.0, 1.0)))
+        n_pose, n_transl = _noisy_params(pose, transl, rng_noise, cfg.noise, size_m)
         truth = {"pose": pose.tolist(), "transl": transl.tolist(), "expression": expr.tolist(), "archetype": arch}
         truths.append(truth)
         train_frames.append(
@@ -376,7 +403,7 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
                 expression=expr.numpy() if kind == "body" else np.zeros(0, np.float32),
                 rgb=maps["rgb"][0], mask=est["mask"], normal=est["normal"], depth=est["depth"], depth_kind=est["depth_kind"],
                 view=View(polar=polar, azimuth=azim, radius=radius),
-                extra={"truth": {**truth, "shape_noisy": n_shape.tolist()}},
+                extra={"truth": truth},
             )
         )
     # evaluation: canonical pose, neutral expression, sphere-distributed views, exact maps
@@ -398,8 +425,9 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
                     view=View(polar=math.degrees(math.acos(float(c[1]) / r)), azimuth=math.degrees(math.atan2(float(c[0]), float(c[2]))), radius=r),
                 )
             )
-    # the shared shape as a fitter would report it (noisy when noise is on)
-    shape_est = np.mean([f.extra["truth"]["shape_noisy"] for f in train_frames], axis=0)
+    # the shared shape as a fitter would report it (noisy when noise is on; its own random stream)
+    shape_est = _noisy_shape(ident.shape, np.random.default_rng([seed, 0x5A9E]), cfg.noise,
+                             getattr(model, "shape_scale", 1.0), getattr(model, "shape_range", (0.0, 1.0))).numpy()
     meta = SubjectMeta(
         kind=kind, model=getattr(model, "model_id", MODEL_IDS[kind]), num_joints=model.num_joints, num_shape=model.num_shape, num_expr=model.num_expr,
         shape=shape_est.astype(np.float32), name=name, source=_source(model, kind), seed=int(seed),
@@ -415,7 +443,7 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
 
 def generate_split(kind: str, split: str, count: int, out_root, cfg: Optional[BenchmarkConfig] = None, start: int = 0, overwrite: bool = False,
                    progress: bool = True, model=None) -> list[Path]:
-    """Generate ``count`` subjects of ``split`` (``"eval"`` or ``"prior"``) under ``out_root``
+    """Generate ``count`` subjects of ``split`` (``"eval"``, ``"val"`` or ``"prior"``) under ``out_root``
     (with ``model``, default the Anny model of ``kind``)."""
     from havefun.body import load_model
 
@@ -434,7 +462,8 @@ def generate_split(kind: str, split: str, count: int, out_root, cfg: Optional[Be
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m havefun.data.benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument("--kind", choices=["body", "hand"], required=True)
-    p.add_argument("--split", choices=["eval", "prior"], default="eval")
+    p.add_argument("--split", choices=sorted(SPLITS), default="eval",
+                   help="eval: the reported tables; val: choosing defaults and hyper-parameters; prior: the diffusion prior's training data")
     p.add_argument("--count", type=int, default=1)
     p.add_argument("--start", type=int, default=0)
     p.add_argument("--out", required=True, help="output root; subjects go to OUT/<kind>_<split>_<i>")

@@ -9,6 +9,7 @@ from havefun.data.benchmark import (
     EVAL_SEED_BASE,
     PRIOR_SEED_BASE,
     TRAIN_AZIMUTHS,
+    VAL_SEED_BASE,
     BenchmarkConfig,
     NoiseConfig,
     generate_subject,
@@ -113,8 +114,8 @@ def test_noise_free_params_reproduce_silhouettes(kind, hand, body, tmp_path):
 
 
 def test_noise_model(hand, tmp_path):
-    clean = load_subject(generate_subject(hand, "hand", 5, tmp_path / "clean", _cfg("hand", 0.0)))
-    noisy = load_subject(generate_subject(hand, "hand", 5, tmp_path / "noisy", _cfg("hand", 1.0)))
+    clean = load_subject(generate_subject(hand, "hand", 5, tmp_path / "clean", _cfg("hand", 0.0)), splits=("train", "eval"))
+    noisy = load_subject(generate_subject(hand, "hand", 5, tmp_path / "noisy", _cfg("hand", 1.0)), splits=("train", "eval"))
     for fc, fn in zip(clean.train, noisy.train):
         np.testing.assert_array_equal(fc.rgb, fn.rgb)  # the photo itself is the same
         assert fc.depth_kind == "metric" and fn.depth_kind == "relative"
@@ -126,18 +127,33 @@ def test_noise_model(hand, tmp_path):
         # relative depth is an increasing affine function of z (up to smooth error): strong correlation
         both = (fc.depth[..., 0] > 0) & (fn.depth[..., 0] > 0)
         assert np.corrcoef(fc.depth[both, 0], fn.depth[both, 0])[0, 1] > 0.9
+        # normals: a monocular estimator's error, ~20° on average (docs/DATA.md), not a different surface
+        inside = (fc.mask[..., 0] > 0.5) & (fn.mask[..., 0] > 0.5)
+        err = np.degrees(np.arccos(np.clip((fc.normal[inside] * fn.normal[inside]).sum(-1), -1, 1))).mean()
+        assert 8.0 < err < 40.0, err
+    # one shape error for the subject (a fit estimates one shape), its truth kept in subject.json
+    assert not np.allclose(noisy.meta.shape, clean.meta.shape)
+    np.testing.assert_allclose(noisy.meta.extra["truth"]["shape"], clean.meta.shape, atol=1e-6)
+    assert np.abs(noisy.meta.shape - clean.meta.shape).max() < 0.2
+    # the evaluation views are the exact truth at every noise level
+    for ec, en in zip(clean.eval, noisy.eval):
+        for key in ("rgb", "mask", "normal", "depth", "pose", "transl", "K", "w2c"):
+            np.testing.assert_array_equal(getattr(ec, key), getattr(en, key), err_msg=key)
+        assert en.depth_kind == "metric"
 
 
-def test_prior_split_disjoint_from_eval(hand):
-    eval_seeds = {subject_seed("eval", i) for i in range(200)}
-    prior_seeds = {subject_seed("prior", i) for i in range(200)}
-    assert not eval_seeds & prior_seeds
-    assert min(prior_seeds) == PRIOR_SEED_BASE and min(eval_seeds) == EVAL_SEED_BASE
+def test_splits_are_disjoint(hand):
+    seeds = {split: {subject_seed(split, i) for i in range(1000)} for split in ("eval", "val", "prior")}
+    assert not seeds["eval"] & seeds["prior"] and not seeds["eval"] & seeds["val"] and not seeds["val"] & seeds["prior"]
+    assert min(seeds["prior"]) == PRIOR_SEED_BASE and min(seeds["eval"]) == EVAL_SEED_BASE and min(seeds["val"]) == VAL_SEED_BASE
     a = make_identity(hand, "hand", subject_seed("eval", 0), 64)
     b = make_identity(hand, "hand", subject_seed("prior", 0), 64)
-    assert a.description != b.description
+    c = make_identity(hand, "hand", subject_seed("val", 0), 64)
+    assert a.description != b.description and a.description != c.description
     with pytest.raises(ValueError, match="split"):
         subject_seed("test", 0)
+    with pytest.raises(ValueError, match="disjoint"):
+        subject_seed("eval", 199_000)  # would run into the val range
 
 
 def test_body_identity_has_off_template_geometry(body):
