@@ -51,9 +51,14 @@ def hash_files(root, files: Iterable) -> str:
     root = Path(root)
     h = hashlib.sha256()
     for f in sorted(Path(f) for f in files):
-        rel = f.relative_to(root).as_posix() if f.is_absolute() and f.is_relative_to(root) else f.as_posix()
+        # a path under root (absolute, or relative like root itself) is named relative to root, so the
+        # digest does not depend on where the folder lies; any other path is taken relative to root
+        if f.is_relative_to(root):
+            rel, path = f.relative_to(root).as_posix(), f
+        else:
+            rel, path = f.as_posix(), (f if f.is_absolute() else root / f)
         h.update(rel.encode() + b"\0")
-        with open(root / rel if not f.is_absolute() else f, "rb") as fh:
+        with open(path, "rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
         h.update(b"\0")
