@@ -167,6 +167,7 @@ class EvaluateConfig:
     device: str = "auto"
     chunk: int = 8  # views rendered per call
     model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
+    geometry_points: int = 30000  # points sampled on each surface for the geometry metrics (docs/METRICS.md)
 
 
 def validate_reconstruct(cfg: ReconstructConfig) -> None:

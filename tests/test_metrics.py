@@ -1,5 +1,6 @@
 """Tests of havefun.metrics: PSNR (full, masked), SSIM vs scikit-image, LPIPS availability,
-evaluate_views, the evaluation image grid and the metrics file."""
+evaluate_views, the evaluation image grid and the metrics file, geometry metrics on analytic
+shapes."""
 
 import json
 import math
@@ -10,12 +11,15 @@ import torch
 from skimage.metrics import structural_similarity
 
 from havefun import losses, metrics
+from havefun import lpips as lpips_mod
 from havefun.metrics import (
     PSNR_CAP_DB,
     composite_on_white,
     evaluate_views,
     image_grid,
     lpips_metric,
+    GEOMETRY_KEYS,
+    geometry_metrics,
     mask_iou,
     psnr,
     ssim,
@@ -46,7 +50,7 @@ def _structured(H=48, W=40, seed=0):
 
 @pytest.fixture
 def no_lpips(monkeypatch):
-    monkeypatch.setattr(metrics, "lpips_status", lambda *a, **k: (False, "the 'lpips' package is not installed"))
+    monkeypatch.setattr(metrics, "lpips_status", lambda *a, **k: (False, "no LPIPS-alex weights (test)"))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -151,29 +155,38 @@ def test_ssim_single_channel_and_too_small():
 
 
 def test_lpips_metric_none_when_unavailable(no_lpips, monkeypatch):
-    monkeypatch.setattr(metrics, "load_lpips_vgg", lambda *a, **k: pytest.fail("must not build a model"))
+    monkeypatch.setattr(metrics, "load_lpips", lambda *a, **k: pytest.fail("must not build a model"))
     x = torch.rand(2, 16, 16, 3)
     assert lpips_metric(x, x) is None
 
 
 def test_lpips_metric_in_this_environment():
-    ok, _ = losses.lpips_status()
-    x = torch.rand(1, 16, 16, 3)
+    ok, _ = lpips_mod.lpips_status("alex")
+    x = torch.rand(1, 32, 32, 3)
     out = lpips_metric(x, x)
     assert (out is None) == (not ok)
+    if ok:
+        assert out.tolist() == [0.0]
 
 
-def test_lpips_metric_uses_real_model_when_available(monkeypatch):
+def test_lpips_metric_chunks_and_backbone(monkeypatch):
+    nets = []
+
     class Fake(torch.nn.Module):
-        def forward(self, a, b):
-            return (a - b).abs().mean(dim=(1, 2, 3)).view(-1, 1, 1, 1)
+        def forward(self, a, b, normalize=False):
+            assert normalize and a.shape[1] == 3  # NCHW in [0, 1]
+            return (a - b).abs().mean(dim=(1, 2, 3))
 
-    monkeypatch.setattr(metrics, "lpips_status", lambda *a, **k: (True, "fake"))
-    monkeypatch.setattr(metrics, "load_lpips_vgg", lambda *a, **k: Fake())
+    monkeypatch.setattr(metrics, "lpips_status", lambda net, *a, **k: (True, "fake"))
+    monkeypatch.setattr(metrics, "load_lpips", lambda net, *a, **k: nets.append(net) or Fake())
     a = torch.zeros(5, 12, 12, 3)
     b = torch.ones(5, 12, 12, 3) * torch.linspace(0, 1, 5).view(5, 1, 1, 1)
     out = lpips_metric(a, b, chunk=2)  # chunks of 2, 2, 1
-    torch.testing.assert_close(out, 2 * torch.linspace(0, 1, 5))
+    torch.testing.assert_close(out, torch.linspace(0, 1, 5))
+    lpips_metric(a, b, net="vgg")
+    assert nets == ["alex", "vgg"]
+    ev = evaluate_views(a, b, torch.zeros(5, 12, 12, 1), check_background=False)
+    assert ev["protocol"]["lpips"] == "lpips-alex v0.1" and ev["lpips"]["mean"] == pytest.approx(0.5)
 
 
 def test_mask_iou_hand_built():
@@ -226,7 +239,7 @@ def test_evaluate_views_structure_and_values(no_lpips):
     # the background is exactly white in both, so the masked PSNR is lower than the full one
     assert out["psnr_masked"]["mean"] < out["psnr"]["mean"]
     assert out["lpips"] == {
-        "per_view": None, "mean": None, "n": 0, "reason": "unavailable: the 'lpips' package is not installed"
+        "per_view": None, "mean": None, "n": 0, "reason": "unavailable: no LPIPS-alex weights (test)"
     }
     assert out["protocol"]["background"].startswith("white")
     # without a predicted mask
@@ -309,3 +322,91 @@ def test_write_metrics_json_roundtrip(tmp_path, no_lpips):
     with pytest.raises(TypeError, match=r"write_metrics_json\(\): cannot store a object"):
         write_metrics_json(tmp_path / "x.json", {"a": object()}, {})
     assert not (tmp_path / "x.json").exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# geometry
+# ----------------------------------------------------------------------------------------------
+
+
+def _sphere(r, sub=5, centre=(0.0, 0.0, 0.0)):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=sub, radius=r)
+    return m.vertices + np.asarray(centre), m.faces
+
+
+def test_geometry_identical_meshes():
+    v, f = _sphere(0.1)
+    g = geometry_metrics(v, f, v, f, n_points=5000)
+    assert g["chamfer_cm"] < 1e-4 and g["chamfer_to_gt_cm"] < 1e-4 and g["chamfer_from_gt_cm"] < 1e-4
+    assert g["normal_consistency"] == pytest.approx(1.0, abs=1e-6)
+    assert g["fscore_1cm"] == 1.0 and g["fscore_2cm"] == 1.0
+    assert g["n_points"] == 5000
+    assert set(GEOMETRY_KEYS) <= set(g)
+
+
+@pytest.mark.parametrize("r_gt, f1, f2", [(0.115, 0.0, 1.0), (0.105, 1.0, 1.0), (0.125, 0.0, 0.0)])
+def test_geometry_concentric_spheres_known_distances(r_gt, f1, f2):
+    """A sphere of radius 10 cm against a scaled one: every point of one is |R - r| from the other
+    (up to the polyhedral approximation, < 0.01 cm at 5 subdivisions), so the Chamfer distance is
+    |R - r| in both directions, and the F-score is 1 or 0 by whether |R - r| is under the threshold."""
+    vi, fi = _sphere(0.100)
+    vo, fo = _sphere(r_gt)
+    g = geometry_metrics(vi, fi, vo, fo, n_points=8000)
+    gap_cm = (r_gt - 0.100) * 100
+    for k in ("chamfer_cm", "chamfer_to_gt_cm", "chamfer_from_gt_cm"):
+        assert g[k] == pytest.approx(gap_cm, abs=0.01), k
+    assert g["normal_consistency"] > 0.999
+    assert g["fscore_1cm"] == f1 and g["fscore_2cm"] == f2
+    assert g["precision_1cm"] == g["recall_1cm"] == f1
+
+
+def test_geometry_is_asymmetric_for_a_partial_avatar():
+    """An avatar that is only the upper half of the true sphere is accurate but incomplete."""
+    v, f = _sphere(0.1)
+    centre_y = v[f].mean(1)[:, 1]
+    half = f[centre_y > 0]
+    g = geometry_metrics(v, half, v, f, n_points=6000)
+    assert g["chamfer_to_gt_cm"] < 1e-4 and g["precision_1cm"] == 1.0
+    assert g["chamfer_from_gt_cm"] > 2.0  # the lower half is up to 10 cm away
+    assert g["chamfer_cm"] == pytest.approx((g["chamfer_to_gt_cm"] + g["chamfer_from_gt_cm"]) / 2)
+    assert 0.3 < g["recall_1cm"] < 0.7
+    assert g["fscore_1cm"] == pytest.approx(2 * g["recall_1cm"] / (1 + g["recall_1cm"]))
+
+
+def test_geometry_normal_consistency_of_a_tilted_plane():
+    """Two unit squares 30 degrees apart through the same line: |cos 30°| both ways."""
+    sq = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    c, s_ = math.cos(math.radians(30)), math.sin(math.radians(30))
+    tilted = sq @ np.array([[1, 0, 0], [0, c, s_], [0, -s_, c]])
+    g = geometry_metrics(tilted, f, sq, f, n_points=4000)
+    assert g["normal_consistency"] == pytest.approx(c, abs=1e-5)
+
+
+def test_geometry_sampling_is_uniform_and_deterministic():
+    from havefun.metrics import _trimesh, sample_surface
+
+    # a 1 x 1 square split into a large and a small triangle pair: points fall by area
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.1, 0, 0]], dtype=np.float32)
+    f = np.array([[0, 4, 2], [4, 1, 2], [0, 2, 3]])
+    m = _trimesh("t", "mesh", v, f)
+    p, n = sample_surface(m, 20000, seed=3)
+    assert abs(float((p[:, 0] < 0.5).mean()) - 0.5) < 0.02
+    assert np.allclose(np.abs(n), [0.0, 0.0, 1.0])
+    p2, _ = sample_surface(m, 20000, seed=3)
+    assert np.array_equal(p, p2)
+
+
+def test_geometry_errors():
+    v, f = _sphere(0.1, sub=1)
+    with pytest.raises(ValueError, match=r"geometry_metrics\(\): pred vertices must be float \[V, 3\]"):
+        geometry_metrics(v[:, :2], f, v, f)
+    with pytest.raises(ValueError, match=r"geometry_metrics\(\): gt faces index vertices outside"):
+        geometry_metrics(v, f, v[:5], f)
+    with pytest.raises(ValueError, match=r"geometry_metrics\(\): the pred mesh has zero area"):
+        geometry_metrics(np.zeros_like(v), f, v, f)
+    # torch tensors are accepted as well
+    g = geometry_metrics(torch.from_numpy(v).float(), torch.from_numpy(f), v, f, n_points=500)
+    assert g["chamfer_cm"] < 1e-4

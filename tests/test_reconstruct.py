@@ -52,6 +52,12 @@ def test_run_outputs_and_evaluation(hand_subject, tmp_path):
     assert (run / "eval" / "metrics.json").is_file() and (run / "eval" / "eval_grid.png").is_file()
     saved = json.loads((run / "eval" / "metrics.json").read_text())
     assert saved["metrics"]["lpips"]["mean"] is None or saved["metrics"]["lpips"]["mean"] >= 0
+    # geometry against the subject's true surface (gt/mesh.npz), at the top level where the tables read it
+    geo = saved["metrics"]
+    assert 0 <= geo["chamfer_to_gt_cm"] < 10 and 0 <= geo["chamfer_from_gt_cm"] < 10
+    assert geo["chamfer_cm"] == pytest.approx((geo["chamfer_to_gt_cm"] + geo["chamfer_from_gt_cm"]) / 2)
+    assert 0 <= geo["fscore_1cm"] <= geo["fscore_2cm"] <= 1 and 0 < geo["normal_consistency"] <= 1
+    assert geo["geometry"]["n_points"] == 30000 and geo["geometry"]["gt_mesh"]["faces"] > 0
 
 
 def test_losses_decrease(hand_subject, tmp_path):
@@ -71,6 +77,23 @@ def test_baselines_run(method, hand_subject, tmp_path):
     assert meta["method"] == method
     if method == "template":
         assert meta["mesh"]["verts"] == load_model("hand").num_verts
+    from havefun.config import EvaluateConfig
+    from havefun.evaluate import evaluate
+
+    m = evaluate(EvaluateConfig(run_dir=str(run), geometry_points=5000))
+    assert m["geometry"]["n_points"] == 5000
+    if method == "template":
+        # the noise-free hand subject has no off-template geometry: the template in the true shape is
+        # its true surface, so the geometry metrics must find (almost) no error
+        assert m["chamfer_cm"] < 0.05 and m["fscore_1cm"] == 1.0 and m["normal_consistency"] > 0.99
+    else:
+        # a subject without a true surface (real photos, or generated before gt/mesh.npz): None and why
+        import shutil
+
+        nogt = tmp_path / "nogt"
+        shutil.copytree(hand_subject, nogt, ignore=shutil.ignore_patterns("gt"))
+        m = evaluate(EvaluateConfig(run_dir=str(run), subject_dir=str(nogt), out_dir=str(tmp_path / "ev2")))
+        assert m["chamfer_cm"] is None and m["fscore_2cm"] is None and "no true surface" in m["geometry"]["reason"]
 
 
 def test_body_with_crops(body_subject, tmp_path):

@@ -19,6 +19,7 @@ from havefun.data.format import (
     check_meta,
     decode_normal,
     encode_normal,
+    load_gt_mesh,
     write_frame,
     write_subject,
 )
@@ -40,6 +41,7 @@ __all__ = [
     "decode_normal",
     "write_frame",
     "write_subject",
+    "load_gt_mesh",
     "load_subject",
     "load_frame",
     "load_meta",

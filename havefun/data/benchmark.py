@@ -437,7 +437,9 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
         extra={"truth": {"shape": ident.shape.tolist(), "identity": ident.description}, "config": {k: v for k, v in asdict(cfg).items() if k != "noise"}},
     )
     dst = Path(out_dir)
-    write_subject(dst, meta, train_frames, eval_frames, overwrite=overwrite)
+    # the true surface in the evaluation pose (the geometry metrics compare the avatar with it)
+    gt_mesh = (posed_vertices(model, ident, pose_c).numpy(), model.faces.cpu().numpy())
+    write_subject(dst, meta, train_frames, eval_frames, overwrite=overwrite, gt_mesh=gt_mesh)
     return dst
 
 

@@ -60,6 +60,8 @@ __all__ = [
     "decode_normal",
     "write_frame",
     "write_subject",
+    "load_gt_mesh",
+    "GT_MESH",
     "dumps",
 ]
 
@@ -957,6 +959,7 @@ def write_subject(
     *,
     extra_splits: Mapping[str, Sequence[Frame]] | None = None,
     overwrite: bool = False,
+    gt_mesh: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Path:
     """Write a whole subject folder atomically (built in a hidden temporary sibling, then renamed).
 
@@ -971,11 +974,19 @@ def write_subject(
         eval_frames: the evaluation views (``eval/`` is omitted when empty).
         extra_splits: further splits ``{name: frames}`` (lowercase identifiers, e.g. ``"novel_pose"``).
         overwrite: replace an existing ``dst`` (else ``FileExistsError``).
+        gt_mesh: optional true surface ``(verts [V, 3] metres, faces [F, 3])`` in the evaluation
+            views' pose and frame, written to ``gt/mesh.npz`` (:data:`GT_MESH`, :func:`load_gt_mesh`).
 
     Returns:
         ``dst`` as a Path.
     """
     dst = Path(dst)
+    if gt_mesh is not None:
+        gt_v, gt_f = np.asarray(gt_mesh[0], np.float32), np.asarray(gt_mesh[1])
+        if gt_v.ndim != 2 or gt_v.shape[1] != 3 or gt_f.ndim != 2 or gt_f.shape[1] != 3 or not np.isfinite(gt_v).all() \
+                or gt_f.size == 0 or gt_f.min() < 0 or gt_f.max() >= len(gt_v):
+            raise ValueError(f"write_subject(): gt_mesh must be finite verts [V, 3] and faces [F, 3] indexing them, "
+                             f"got {gt_v.shape} and {gt_f.shape}")
     splits: dict[str, Sequence[Frame]] = {"train": list(train_frames)}
     if eval_frames:
         splits["eval"] = list(eval_frames)
@@ -990,5 +1001,23 @@ def write_subject(
         for split, frames in splits.items():
             for i, fr in enumerate(frames):
                 _frame_files(fr, tmp / split / f"{i:04d}")
+        if gt_mesh is not None:
+            (tmp / GT_MESH).parent.mkdir(parents=True, exist_ok=True)
+            np.savez(tmp / GT_MESH, verts=gt_v, faces=gt_f.astype(np.int32))
         (tmp / "subject.json").write_text(dumps(meta_to_json(meta)) + "\n")
     return dst
+
+
+#: the true surface of a benchmark subject, relative to its folder (see :func:`write_subject`)
+GT_MESH = "gt/mesh.npz"
+
+
+def load_gt_mesh(subject_dir: str | os.PathLike) -> tuple[np.ndarray, np.ndarray] | None:
+    """The subject's true surface ``(verts float32 [V, 3] metres, faces int32 [F, 3])`` in the pose
+    and frame of its evaluation views, or None when the subject has none (real photos, or a
+    benchmark subject generated before the generator wrote it)."""
+    p = Path(subject_dir) / GT_MESH
+    if not p.is_file():
+        return None
+    with np.load(p) as z:
+        return z["verts"].astype(np.float32), z["faces"].astype(np.int32)
