@@ -182,14 +182,17 @@ def build_anny(kind: str, skinning_method: str = "lbs"):
     _check_kind("build_anny()", kind)
     import anny
 
+    from havefun.body._anny_fast import fast_target_reader
+
     cfg = _ANNY_CONFIG[kind]
-    return anny.Anny(
-        rig=cfg["rig"],
-        topology=cfg["topology"],
-        facial_actions=cfg["facial_actions"],
-        pose_parameterization="local-ref",
-        skinning_method=skinning_method,
-    )
+    with fast_target_reader():  # Anny's per-line target parsing is ~90 % of a first build
+        return anny.Anny(
+            rig=cfg["rig"],
+            topology=cfg["topology"],
+            facial_actions=cfg["facial_actions"],
+            pose_parameterization="local-ref",
+            skinning_method=skinning_method,
+        )
 
 
 @torch.no_grad()
