@@ -50,8 +50,10 @@ def section(name: str):
             _STACK[-1][2] += dw
 
 
-def wrap(owner, attr: str, name: str, static: bool = False):
-    fn = getattr(owner, attr)
+def wrap(owner, attr: str, name: str, static: bool = False, also=()):
+    """Time ``owner.attr`` as stage ``name``; ``also``: modules that imported the same function by
+    name (``from x import f``), whose binding is replaced too."""
+    fn = owner.__dict__[attr] if static else getattr(owner, attr)
     fn = fn.__func__ if isinstance(fn, staticmethod) else fn
 
     @functools.wraps(fn)
@@ -60,6 +62,9 @@ def wrap(owner, attr: str, name: str, static: bool = False):
             return fn(*a, **k)
 
     setattr(owner, attr, staticmethod(timed) if static else timed)
+    for mod in also:
+        if getattr(mod, attr, None) is fn:
+            setattr(mod, attr, timed)
 
 
 def instrument() -> None:
@@ -75,6 +80,7 @@ def instrument() -> None:
     TF = importlib.import_module("havefun.texture.field")
     HG = importlib.import_module("havefun.texture.hashgrid")
     from havefun.geometry import regularizers as REG
+    import havefun.geometry as G
 
     wrap(D._dmtet_wp, "extract_topology", "extract: marching-tets topology")
     wrap(D._dmtet_wp._EdgeInterpFn, "forward", "extract: edge interpolation", static=True)
@@ -91,7 +97,7 @@ def instrument() -> None:
     wrap(MR.Cameras, "project", "render: project")
     wrap(MR.Cameras, "world_to_camera", "render: project")
     wrap(TF.TextureField, "forward", "texture: MLP + normalise")
-    wrap(HG, "hash_encode", "texture: hash encode fwd")
+    wrap(HG, "hash_encode", "texture: hash encode fwd", also=(TF,))
     wrap(HG._HashEncodeFn, "backward", "backward: hash encode", static=True)
     wrap(RZ._RasterizeFn, "backward", "backward: rasterize", static=True)
     wrap(RZ._InterpolateFn, "backward", "backward: interpolate", static=True)
@@ -101,8 +107,8 @@ def instrument() -> None:
     wrap(L, "mask_loss", "loss: mse/mask/normal/depth")
     wrap(L, "normal_loss", "loss: mse/mask/normal/depth")
     wrap(L, "depth_loss", "loss: mse/mask/normal/depth")
-    wrap(REG, "laplacian_normal_loss", "loss: Laplacian")
-    wrap(REG, "sdf_reg_loss", "loss: sdf_reg")
+    wrap(REG, "laplacian_normal_loss", "loss: Laplacian", also=(G,))
+    wrap(REG, "sdf_reg_loss", "loss: sdf_reg", also=(G,))
 
 
 def build(subject: str, kind: str, shots: int, overrides: list[str]):
@@ -143,7 +149,7 @@ def setup(cfg):
               {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp}]
     if avatar.geometry_parameters():
         groups.append({"params": avatar.geometry_parameters(), "lr": cfg.optim.lr_geometry})
-    opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
+    opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))  # as havefun.reconstruct
     return dict(avatar=avatar, tgt=tgt, crops=crops, perceptual=perceptual, opt=opt)
 
 
@@ -216,7 +222,7 @@ def main(argv=None) -> None:
     if a.torch_profile:
         from torch.profiler import ProfilerActivity, profile
 
-        with profile(activities=[ProfilerActivity.CPU]) as prof:
+        with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
             for step in range(3):
                 iteration(cfg, s, iters + step, iters + 3)
         print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=40))

@@ -327,7 +327,9 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
               {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp, "name": "mlp"}]
     if avatar.geometry_parameters():
         groups.append({"params": avatar.geometry_parameters(), "lr": cfg.optim.lr_geometry, "name": "geometry"})
-    opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
+    # fused: one kernel per parameter instead of ~8 passes over the hash table (2M entries at the
+    # default preset): the step 23 -> 3.5 ms on the CPU, the same update to float rounding
+    opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.optim.milestones), gamma=cfg.optim.gamma)
     gen = torch.Generator(device="cpu").manual_seed(cfg.optim.seed)
     guidance = _make_guidance(cfg, tgt, device)

@@ -1,13 +1,16 @@
 """Geometry regularisers: DMTet's SDF sign-flip loss and the Laplacian normal loss (paper Eq. 11).
 
-Both are plain torch, differentiable, and free of host synchronisations (masks are applied as
-weights, never by boolean indexing), so they cost nothing extra on CUDA.
+Both are plain torch and differentiable. On CUDA they are free of host synchronisations (masks are
+applied as weights, never by boolean indexing); on the CPU, where a sync costs nothing, the SDF
+regulariser differentiates only the sign-changing edges it selects.
 """
 
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+
+from havefun._tensor_cache import TensorCache
 
 __all__ = [
     "sdf_reg_loss",
@@ -41,6 +44,18 @@ def sdf_reg_loss(sdf_n: torch.Tensor, edges_ex2: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"sdf_reg_loss(): sdf must be a float tensor of shape [Nv], got {_desc(sdf_n)}")
     if not isinstance(edges_ex2, torch.Tensor) or edges_ex2.ndim != 2 or edges_ex2.shape[1] != 2 or edges_ex2.is_floating_point():
         raise ValueError(f"sdf_reg_loss(): edges must be an integer tensor of shape [E, 2], got {_desc(edges_ex2)}")
+    if sdf_n.device.type == "cpu":
+        # on the CPU (no host sync to avoid) only the sign-changing edges (a few % of the grid's)
+        # are gathered and differentiated: the same loss, ~4x cheaper forward, ~20x backward
+        with torch.no_grad():
+            cols = _edge_columns(edges_ex2)
+            inside = sdf_n.detach() >= 0
+            flip = (inside.index_select(0, cols[0]) != inside.index_select(0, cols[1])).nonzero().squeeze(1)
+        sa, sb = sdf_n.index_select(0, cols[0].index_select(0, flip)), sdf_n.index_select(0, cols[1].index_select(0, flip))
+        bce = F.binary_cross_entropy_with_logits(sa, (sb >= 0).to(sdf_n.dtype), reduction="sum") + F.binary_cross_entropy_with_logits(
+            sb, (sa >= 0).to(sdf_n.dtype), reduction="sum"
+        )
+        return bce / max(int(flip.shape[0]), 1)
     e = edges_ex2.long()
     sa, sb = sdf_n[e[:, 0]], sdf_n[e[:, 1]]
     out_a, out_b = (sa >= 0).to(sdf_n.dtype), (sb >= 0).to(sdf_n.dtype)
@@ -49,6 +64,11 @@ def sdf_reg_loss(sdf_n: torch.Tensor, edges_ex2: torch.Tensor) -> torch.Tensor:
         sb, out_a, reduction="none"
     )
     return (bce * flip).sum() / flip.sum().clamp(min=1.0)
+
+
+# the two end-point columns of an edge list, contiguous (index_select on them is ~3x faster than
+# indexing the strided columns), made once per edges tensor (object and version)
+_edge_columns = TensorCache(lambda e: e.detach().t().contiguous())
 
 
 def _check_mesh(fn: str, verts, faces):

@@ -26,11 +26,10 @@ at a pixel) carries no gradient; silhouette gradients come from ``antialias`` on
 from __future__ import annotations
 
 import numbers
-import weakref
-from typing import Callable
 
 import torch
 
+from havefun._tensor_cache import TensorCache
 from havefun.render import _raster_ref as _ref
 
 __all__ = ["rasterize", "interpolate", "antialias", "edge_topology"]
@@ -47,35 +46,6 @@ def _wp():
 
 
 # ------------------------------------------------------------------------- per-tensor caches
-class _TensorCache:
-    """Small cache of values derived from a tensor's content (e.g. the edge topology of ``tri``).
-
-    Keyed by the tensor object (weakly referenced) and its version counter, so an in-place edit
-    or a new tensor at a recycled address never hits a stale entry.
-    """
-
-    def __init__(self, fn: Callable[[torch.Tensor], object], max_entries: int = 32):
-        self._fn = fn
-        self._max = max_entries
-        self._entries: dict[int, tuple[weakref.ref, int, object]] = {}
-
-    def __call__(self, t: torch.Tensor):
-        try:
-            version = t._version
-        except RuntimeError:  # inference tensors have no version counter
-            return self._fn(t)
-        key = id(t)
-        hit = self._entries.get(key)
-        if hit is not None and hit[0]() is t and hit[1] == version:
-            return hit[2]
-        value = self._fn(t)
-        if len(self._entries) >= self._max:
-            self._entries.pop(next(iter(self._entries)))
-        entries = self._entries
-        self._entries[key] = (weakref.ref(t, lambda _r, k=key: entries.pop(k, None)), version, value)
-        return value
-
-
 def _index_range(tri: torch.Tensor) -> tuple[int, int]:
     if tri.numel() == 0:
         return 0, -1
@@ -83,8 +53,8 @@ def _index_range(tri: torch.Tensor) -> tuple[int, int]:
     return int(mm[0]), int(mm[1])
 
 
-_tri_range = _TensorCache(_index_range)
-_topology = _TensorCache(lambda t: _ref.edge_topology(t.detach()))
+_tri_range = TensorCache(_index_range)
+_topology = TensorCache(lambda t: _ref.edge_topology(t.detach()))
 
 
 def edge_topology(tri: torch.Tensor) -> torch.Tensor:
@@ -124,7 +94,7 @@ def _nonfinite(t: torch.Tensor) -> bool:
 
 
 # one check (and one host sync on CUDA) per tensor: antialias() re-uses rasterize()'s verdict
-_nonfinite_cached = _TensorCache(_nonfinite)
+_nonfinite_cached = TensorCache(_nonfinite)
 
 
 def _has_nonfinite(t: torch.Tensor, backend: str) -> bool:

@@ -19,6 +19,29 @@ def _sdf_reg_masked(sdf, edges):
             + F.binary_cross_entropy_with_logits(s[:, 1], (s[:, 0] >= 0).float(), reduction="sum")) / s.shape[0]
 
 
+def test_sdf_reg_loss_cpu_path_matches_reference():
+    """The CPU path (sign-changing edges selected, then differentiated) against the masked
+    reference: value and gradient to float rounding; no flip -> exactly 0 with zero gradient; an
+    in-place edit of the edges is seen (the cached edge columns are keyed by tensor version)."""
+    grid = bcc_grid(4, cache=False)
+    gen = torch.Generator().manual_seed(1)
+    sdf = (0.05 * torch.randn(grid.num_verts, generator=gen)).requires_grad_()
+    edges = grid.edges.to(torch.int32).clone()
+    loss = sdf_reg_loss(sdf, edges)
+    ref_sdf = sdf.detach().clone().requires_grad_()
+    ref = _sdf_reg_masked(ref_sdf, edges)
+    torch.testing.assert_close(loss, ref)
+    loss.backward()
+    ref.backward()
+    torch.testing.assert_close(sdf.grad, ref_sdf.grad)
+    flat = torch.ones(grid.num_verts, requires_grad=True)
+    zero = sdf_reg_loss(flat, edges)
+    zero.backward()
+    assert float(zero) == 0.0 and float(flat.grad.abs().sum()) == 0.0
+    edges[:, 1] = edges[:, 0]  # no edge changes sign any more
+    assert float(sdf_reg_loss(sdf.detach(), edges)) == 0.0
+
+
 @pytest.mark.parametrize("device", DEVICES)
 def test_sdf_reg_loss(device):
     grid = bcc_grid(3, cache=False).to(device)
