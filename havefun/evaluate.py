@@ -140,7 +140,8 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     with atomic_path(out_dir / "eval_grid.png") as tmp:
         iio.imwrite(tmp, grid)
     info = {"run_dir": str(run), "subject": str(subject_dir), "method": meta.get("method"), "variant": meta.get("variant", ""), "shots": shots,
-            "kind": subject.meta.kind, "model": subject.meta.model, "n_views": len(cams)}
+            "kind": subject.meta.kind, "model": subject.meta.model, "n_views": len(cams),
+            "mesh": meta.get("mesh")}  # the avatar's topology as the reconstruction measured it (meshstats)
     write_metrics_json(out_dir / "metrics.json", metrics, info)
     return metrics
 

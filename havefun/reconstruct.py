@@ -443,6 +443,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     _write_losses(run_dir / "losses.csv", log_rows)
     _write_renders(run_dir, avatar, tgt)
     mesh = avatar.extract()
+    mesh_stats = _mesh_stats(avatar, mesh, tgt)
     write_json_atomic(run_dir / "meta.json", {
         "subject": str(cfg.data.subject_dir),
         "kind": cfg.kind,
@@ -456,11 +457,28 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         "lambda_sds": guidance.lambda_sds if guidance is not None else 0.0,
         "device": str(device),
         "seconds": time.time() - t_start,
-        "mesh": {"verts": int(mesh.verts.shape[0]), "faces": int(mesh.faces.shape[0])},
+        "mesh": mesh_stats,
         "train_resolution": tgt["cameras"].width,
         "fingerprint": {k: v for k, v in fingerprint.items() if k != "items"},
     })
     return run_dir
+
+
+@torch.no_grad()
+def _mesh_stats(avatar, mesh, tgt: dict) -> dict:
+    """``meta.json["mesh"]``: size and topology of the extracted avatar (components, boundary and
+    non-manifold edges, watertight, genus: :func:`havefun.geometry.meshstats.mesh_topology`) and
+    ``unseen_share``, the share of its canonical surface area no training view shows (rasterised at
+    512² at least, so that triangles smaller than a training pixel are not counted as unseen)."""
+    from havefun.geometry.meshstats import mesh_topology, unseen_surface_share
+
+    stats = mesh_topology(mesh.verts, mesh.faces)
+    posed = avatar.pose_vertices(mesh, tgt["pose"], tgt["expression"], tgt["transl"])
+    cams = tgt["cameras"]
+    if cams.width == cams.height and cams.width < 512:  # at a low training resolution small triangles fall between pixels
+        cams = cams.resize(512, 512)
+    stats["unseen_share"] = unseen_surface_share(posed, mesh.faces, cams, canonical_vx3=mesh.verts)
+    return stats
 
 
 def load_parametric_model(cfg: ReconstructConfig, device):

@@ -44,6 +44,11 @@ def test_run_outputs_and_evaluation(hand_subject, tmp_path):
         assert (run / name).is_file(), name
     meta = json.loads((run / "meta.json").read_text())
     assert meta["kind"] == "hand" and meta["shots"] == 2 and meta["perceptual"]["name"] in ("ssim", "lpips-vgg")
+    mesh = meta["mesh"]  # topology of the extracted avatar (havefun.geometry.meshstats)
+    for key in ("verts", "faces", "components", "largest_component_face_share", "boundary_edges", "nonmanifold_edges", "watertight", "genus", "unseen_share"):
+        assert key in mesh, key
+    assert mesh["components"] >= 1 and mesh["faces"] > 0 and 0.0 <= mesh["unseen_share"] <= 1.0
+    assert mesh["boundary_edges"] == 0 and mesh["watertight"]  # marching tets gives closed surfaces
     rows = (run / "losses.csv").read_text().splitlines()
     assert rows[0].startswith("step,total") and len(rows) == 1 + 6  # log_every 1
     assert "lap" in rows[0]  # the hand's Laplacian normal loss is on
@@ -58,6 +63,7 @@ def test_run_outputs_and_evaluation(hand_subject, tmp_path):
     assert geo["chamfer_cm"] == pytest.approx((geo["chamfer_to_gt_cm"] + geo["chamfer_from_gt_cm"]) / 2)
     assert 0 <= geo["fscore_1cm"] <= geo["fscore_2cm"] <= 1 and 0 < geo["normal_consistency"] <= 1
     assert geo["geometry"]["n_points"] == 30000 and geo["geometry"]["gt_mesh"]["faces"] > 0
+    assert saved["meta"]["mesh"] == mesh  # evaluate carries the reconstruction's mesh statistics
 
 
 def test_losses_decrease(hand_subject, tmp_path):
