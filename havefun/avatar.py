@@ -68,6 +68,10 @@ class DrivableMesh:
     faces: torch.Tensor  # int32 [Fm, 3]
     weights: torch.Tensor  # [Vm, J]
     expr: Optional[torch.Tensor]  # [Vm, 3, K] or None
+    # posed copies made by Avatar.render from this mesh: [(transforms, expression, grad mode, posed, normals)],
+    # so that render calls of one iteration in the same poses (the body's views and their head and
+    # hand crops) pose the mesh and compute its normals once
+    _posed: list = field(default_factory=list, repr=False, compare=False)
 
 
 class Avatar(nn.Module):
@@ -146,15 +150,33 @@ class Avatar(nn.Module):
         mesh = mesh if mesh is not None else self.extract()
         if self.method == "static":
             posed = self.pose_vertices(mesh, pose, expression, transl)
-            return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background)
+            return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background,
+                               normals_backend="warp")
         # views that share a pose (e.g. the head and hand crops of one image) share one posed mesh
         transforms, expr_u, index = self._view_transforms(pose, expression, transl)
-        if mesh.expr is not None and expr_u is not None and expr_u.shape[-1] > 0:
-            posed = lbs(mesh.verts, mesh.weights, transforms, E=mesh.expr, expression=expr_u)
-        else:
-            posed = lbs(mesh.verts, mesh.weights, transforms)
+        posed, normals = self._posed_mesh(mesh, transforms, expr_u)
         return render_mesh(posed, mesh.faces, cameras, color_fn=self.texture, canonical=mesh.verts, background=background,
-                           mesh_index=index)
+                           mesh_index=index, normals=normals)
+
+    def _posed_mesh(self, mesh: DrivableMesh, transforms: torch.Tensor, expr_u: Optional[torch.Tensor]):
+        """``(posed [U, Vm, 3], unit vertex normals [U, Vm, 3])`` of ``mesh`` in the poses ``transforms``;
+        reused from an earlier call on the same mesh object with equal transforms and expressions (and
+        the same grad mode): one LBS and one normal computation per iteration for the views and crops."""
+        from havefun.render import vertex_normals
+
+        use_expr = mesh.expr is not None and expr_u is not None and expr_u.shape[-1] > 0
+        e = expr_u if use_expr else None
+        grad = torch.is_grad_enabled()
+        for T, E, g, posed, normals in mesh._posed:
+            if g == grad and (T is transforms or (T.shape == transforms.shape and torch.equal(T, transforms))) and (
+                (E is None and e is None) or (E is not None and e is not None and E.shape == e.shape and torch.equal(E, e))
+            ):
+                return posed, normals
+        posed = lbs(mesh.verts, mesh.weights, transforms, E=mesh.expr, expression=e) if use_expr else lbs(mesh.verts, mesh.weights, transforms)
+        normals = vertex_normals(posed, mesh.faces, backend="warp")
+        if len(mesh._posed) < 4 and not transforms.requires_grad and (e is None or not e.requires_grad):
+            mesh._posed.append((transforms, e, grad, posed, normals))
+        return posed, normals
 
     def _view_transforms(self, pose, expression, transl):
         """``(T [U, J, 4, 4], expression [U, K] or None, index [B] or None)``: the bone transforms of the

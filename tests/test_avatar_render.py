@@ -44,3 +44,44 @@ def test_shared_poses_render_as_separate_views():
     p = pose.clone().requires_grad_(True)
     avatar.render(cams, p, expr, transl, mesh=mesh)
     assert all(ref[0][0]() is not p for ref in avatar._transform_cache.values())
+
+
+def test_render_calls_in_the_same_poses_share_the_posed_mesh():
+    """A second render call on the same extracted mesh in equal poses (the body's head and hand
+    crops after its views) reuses the first call's posed mesh and normals: images bit-identical,
+    gradients to float rounding; other poses, no_grad calls and a new mesh pose afresh."""
+    model = load_model("body")
+    torch.manual_seed(0)
+    avatar = Avatar(model, torch.zeros(model.num_shape), AvatarConfig(grid="24", texture=TextureConfig(log2_hashmap_size=12, max_res=64)))
+    J = model.num_joints
+    pose = 0.2 * torch.randn(2, J, 3)
+    expr = torch.zeros(2, model.num_expr) if model.num_expr else None
+    transl = torch.tensor([[0.0, 0.0, 0.1]]).expand(2, 3).contiguous()
+    crop_idx = torch.tensor([0, 0, 1, 1])
+    cams = Cameras.cat([cameras_from_spherical(90.0 * k, 0.0, 3.5, fov_y_deg=40.0, width=32, height=32) for k in range(2)])
+    crops = Cameras.cat([cameras_from_spherical(90.0 * k, 0.0, 2.0, fov_y_deg=20.0, width=16, height=16) for k in (0, 0, 1, 1)])
+
+    def run(share: bool):
+        mesh = avatar.extract()
+        a = avatar.render(cams, pose, expr, transl, mesh=mesh)
+        if not share:
+            mesh._posed.clear()
+        b = avatar.render(crops, pose[crop_idx], None if expr is None else expr[crop_idx], transl[crop_idx], mesh=mesh)
+        assert len(mesh._posed) == 1 if share else True
+        imgs = [a.rgb, a.mask, a.depth, a.normal, b.rgb, b.mask, b.depth, b.normal]
+        loss = sum((t * (k + 1)).sum() for k, t in enumerate(imgs))
+        return imgs, torch.autograd.grad(loss, [avatar.dmtet.sdf, avatar.dmtet.deform, avatar.texture.table])
+
+    shared, g_shared = run(True)
+    alone, g_alone = run(False)
+    for s, t in zip(shared, alone):
+        assert torch.equal(s, t)
+    for s, t in zip(g_shared, g_alone):
+        torch.testing.assert_close(s, t, rtol=1e-4, atol=1e-6)
+    mesh = avatar.extract()
+    avatar.render(cams, pose, expr, transl, mesh=mesh)
+    avatar.render(cams, pose + 0.1, expr, transl, mesh=mesh)  # other poses: posed afresh
+    with torch.no_grad():
+        avatar.render(cams, pose, expr, transl, mesh=mesh)  # no_grad: not the graph-carrying copy
+    assert len(mesh._posed) == 3
+    assert len(avatar.extract()._posed) == 0

@@ -78,13 +78,14 @@ def _check_mesh(fn: str, verts, faces):
         raise ValueError(f"{fn}: faces must be an integer tensor of shape [F, 3], got {_desc(faces)}")
 
 
-def vertex_normals(verts_vx3: torch.Tensor, faces_fx3: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+def vertex_normals(verts_vx3: torch.Tensor, faces_fx3: torch.Tensor, eps: float = 1e-12, backend: str = "torch") -> torch.Tensor:
     """Area-weighted unit vertex normals ``[V, 3]``: the normalised sum of the (unnormalised,
-    right-hand rule) normals of the faces around each vertex; 0 for isolated vertices."""
+    right-hand rule) normals of the faces around each vertex; 0 for isolated vertices
+    (``backend``: see :func:`havefun.render.vertex_normals`)."""
     from havefun.render.mesh_renderer import vertex_normals as _batched_vertex_normals
 
     _check_mesh("vertex_normals()", verts_vx3, faces_fx3)
-    return _batched_vertex_normals(verts_vx3, faces_fx3, eps=eps)
+    return _batched_vertex_normals(verts_vx3, faces_fx3, eps=eps, backend=backend)
 
 
 def uniform_laplacian_apply(x_vxc: torch.Tensor, faces_fx3: torch.Tensor) -> torch.Tensor:
@@ -134,7 +135,7 @@ def laplacian_normal_loss(verts_vx3: torch.Tensor, faces_fx3: torch.Tensor) -> t
     _check_mesh("laplacian_normal_loss()", verts_vx3, faces_fx3)
     if faces_fx3.shape[0] == 0 or verts_vx3.shape[0] == 0:
         return verts_vx3.sum() * 0.0
-    n = vertex_normals(verts_vx3, faces_fx3)
+    n = vertex_normals(verts_vx3, faces_fx3, backend="warp")  # a training objective: the fast kernels
     ln = uniform_laplacian_apply(n, faces_fx3)
     return ln.square().sum(-1).mean()
 

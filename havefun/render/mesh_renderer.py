@@ -11,11 +11,13 @@ from typing import Callable, Optional
 
 import torch
 import torch.nn.functional as F
+from torch.autograd.function import once_differentiable
 
+from havefun._tensor_cache import TensorCache
 from havefun.render.camera import Cameras
 from havefun.render.rasterize import antialias, interpolate, rasterize
 
-__all__ = ["vertex_normals", "face_normals", "sample_texture", "render_mesh", "RenderOutput", "lambert_shading"]
+__all__ = ["vertex_normals", "vertex_normals_ref", "face_normals", "sample_texture", "render_mesh", "RenderOutput", "lambert_shading"]
 
 
 def face_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -25,14 +27,87 @@ def face_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     return torch.cross(v1 - v0, v2 - v0, dim=-1)
 
 
-def vertex_normals(verts: torch.Tensor, faces: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """Area-weighted unit vertex normals ``[..., V, 3]`` of ``verts [..., V, 3]``, ``faces [F, 3]``."""
+def vertex_normals_ref(verts: torch.Tensor, faces: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """Plain-torch twin of :func:`vertex_normals` (autograd through one ``index_add``)."""
     fn = face_normals(verts, faces)
     f = faces.long()
     # one scatter of the 3F corner contributions (corner 0 of every face, then corner 1, then 2:
     # each vertex sums its contributions in the same order as three separate index_adds would)
     vn = torch.zeros_like(verts).index_add(-2, f.t().reshape(-1), torch.cat([fn, fn, fn], dim=-2))
     return vn / vn.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+
+def _index_range(faces: torch.Tensor) -> tuple[int, int]:
+    if faces.numel() == 0:
+        return 0, -1
+    mm = torch.stack([faces.min(), faces.max()]).cpu()
+    return int(mm[0]), int(mm[1])
+
+
+_faces_range = TensorCache(_index_range)  # validated once per faces tensor (object and version)
+
+
+class _FaceNormalAccFn(torch.autograd.Function):
+    """``acc [U, V, 3]``: per vertex, the sum of its faces' unnormalised normals (Warp kernels)."""
+
+    @staticmethod
+    def forward(ctx, verts, faces):
+        from havefun import _warp
+        from havefun.render._normals_wp import ACC_KERNELS
+
+        verts = verts.detach().contiguous()
+        vtype = _warp.wp.vec3 if verts.dtype == torch.float32 else _warp.wp.vec3d
+        acc = torch.zeros_like(verts)
+        if faces.shape[0] and verts.shape[0]:
+            _warp.launch(ACC_KERNELS[vtype], dim=(verts.shape[0], faces.shape[0]),
+                         inputs=[_warp.arr(verts, vtype), _warp.arr(faces, _warp.wp.vec3i), _warp.arr(acc, vtype)],
+                         device=_warp.device_of(verts), stream=_warp.stream_of(verts))
+        ctx.save_for_backward(verts, faces)
+        return acc
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_acc):
+        from havefun import _warp
+        from havefun.render._normals_wp import ACC_BWD_KERNELS
+
+        verts, faces = ctx.saved_tensors
+        if not ctx.needs_input_grad[0]:
+            return None, None
+        vtype = _warp.wp.vec3 if verts.dtype == torch.float32 else _warp.wp.vec3d
+        grad_acc = grad_acc.to(verts.dtype).contiguous()
+        grad = torch.zeros_like(verts)
+        if faces.shape[0] and verts.shape[0]:
+            _warp.launch(ACC_BWD_KERNELS[vtype], dim=(verts.shape[0], faces.shape[0]),
+                         inputs=[_warp.arr(verts, vtype), _warp.arr(faces, _warp.wp.vec3i), _warp.arr(grad_acc, vtype), _warp.arr(grad, vtype)],
+                         device=_warp.device_of(verts), stream=_warp.stream_of(verts))
+        return grad, None
+
+
+def vertex_normals(verts: torch.Tensor, faces: torch.Tensor, eps: float = 1e-12, backend: str = "torch") -> torch.Tensor:
+    """Area-weighted unit vertex normals ``[..., V, 3]`` of ``verts [..., V, 3]``, ``faces [F, 3]``
+    (0 for a vertex without faces).
+
+    ``backend="warp"``: the per-face sums are Warp kernels (forward and its adjoint; forward ~5x,
+    backward ~2x faster than torch's ``index_add`` on the CPU, normalisation included), for
+    float32/float64 on cpu/cuda: what the reconstruction's renders use. ``"torch"`` (the default,
+    and any other dtype or device): :func:`vertex_normals_ref`, bit-stable for data generation and
+    export. The two agree to float rounding (the sums run in another order).
+    """
+    if backend not in ("warp", "torch"):
+        raise ValueError(f"vertex_normals(): backend must be 'warp' or 'torch', got {backend!r}")
+    if verts.ndim < 2 or verts.shape[-1] != 3 or faces.ndim != 2 or faces.shape[-1] != 3:
+        raise ValueError(f"vertex_normals(): verts must be [..., V, 3] and faces [F, 3], got {tuple(verts.shape)} and {tuple(faces.shape)}")
+    if backend == "torch" or verts.dtype not in (torch.float32, torch.float64) or verts.device.type not in ("cpu", "cuda"):
+        return vertex_normals_ref(verts, faces, eps)
+    if faces.is_floating_point():
+        raise ValueError(f"vertex_normals(): faces must be an integer tensor, got {faces.dtype}")
+    lo, hi = _faces_range(faces)
+    if lo < 0 or hi >= verts.shape[-2]:
+        raise IndexError(f"vertex_normals(): face indices must be in [0, {verts.shape[-2] - 1}], got values in [{lo}, {hi}]")
+    f32 = faces if faces.dtype == torch.int32 and faces.is_contiguous() else faces.to(torch.int32).contiguous()
+    acc = _FaceNormalAccFn.apply(verts.reshape(-1, verts.shape[-2], 3), f32.to(verts.device)).reshape(verts.shape)
+    return acc / acc.norm(dim=-1, keepdim=True).clamp_min(eps)
 
 
 def sample_texture(texture: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
@@ -98,6 +173,8 @@ def render_mesh(
     antialias_edges: bool = True,
     lights: Optional[tuple[torch.Tensor, torch.Tensor, float]] = None,
     mesh_index: Optional[torch.Tensor] = None,
+    normals: Optional[torch.Tensor] = None,
+    normals_backend: str = "torch",
 ) -> RenderOutput:
     """Render ``verts`` (world coordinates, ``[V, 3]`` or one mesh per view ``[B, V, 3]``).
 
@@ -108,7 +185,9 @@ def render_mesh(
     with none of them, a flat grey. ``lights = (dirs [L,3], colors [L,3], ambient)`` multiplies the
     colour by Lambertian irradiance (world normals). ``mesh_index [B]`` (long): view ``b`` shows the
     posed mesh ``verts[mesh_index[b]]`` of ``verts [U, V, 3]`` (views sharing a pose share one mesh, so
-    its normals are computed once).
+    its normals are computed once). ``normals``: the unit vertex normals of ``verts`` (its shape),
+    when the caller has them already (e.g. from an earlier call with the same posed mesh);
+    ``normals_backend``: the ``backend`` of :func:`vertex_normals` that computes them otherwise.
     """
     B = len(cameras)
     faces_i32 = faces.to(device=verts.device, dtype=torch.int32).contiguous()
@@ -118,8 +197,10 @@ def render_mesh(
             raise ValueError(f"render_mesh(): with mesh_index [B={B}], verts must be [U, V, 3], got verts {tuple(verts.shape)}, "
                              f"mesh_index {tuple(mesh_index.shape)}")
         mesh_index = mesh_index.to(device=verts.device, dtype=torch.long)
-        vn = vertex_normals(verts, faces_i32).index_select(0, mesh_index)
+        vn = (vertex_normals(verts, faces_i32, backend=normals_backend) if normals is None else normals).index_select(0, mesh_index)
         verts = verts.index_select(0, mesh_index)
+    elif normals is not None:
+        vn = normals[None].expand(B, -1, -1) if normals.ndim == 2 else normals
     if verts.ndim == 2:
         verts = verts[None].expand(B, -1, -1)
     if verts.ndim != 3 or verts.shape[0] != B or verts.shape[-1] != 3:
@@ -136,8 +217,9 @@ def render_mesh(
     # interpolated independently, so this equals one call per attribute): canonical points or
     # vertex colours, normals, camera depth
     if vn is None:
-        vn = vertex_normals(verts, faces_i32)
-    cam_z = cameras.world_to_camera(verts)[..., 2:3]
+        vn = vertex_normals(verts, faces_i32, backend=normals_backend)
+    # camera-space depth = clip w (the projection's last row is (0, 0, 1, 0)): no second transform
+    cam_z = pos_clip[..., 3:4]
     attrs = [vn, cam_z]
     if texture is None and color_fn is not None:
         attrs.insert(0, canonical.to(verts.dtype)[None].expand(B, -1, -1) if canonical.ndim == 2 else canonical.to(verts.dtype))

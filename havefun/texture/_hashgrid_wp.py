@@ -72,7 +72,12 @@ def _corner_index(i: wp.int32, j: wp.int32, k: wp.int32, stride: wp.int32, size:
     if stride > 0:
         return i + stride * (j + stride * k)
     h = wp.uint32(i) ^ (wp.uint32(j) * _PRIME_Y) ^ (wp.uint32(k) * _PRIME_Z)
-    return wp.int32(h % wp.uint32(size))
+    t = wp.uint32(size)
+    if (t & (t - wp.uint32(1))) == wp.uint32(0):
+        # a power-of-two table (every TextureField's): the same ``mod T`` as a mask, not a division
+        # (the loop-invariant test is hoisted; 8 integer divisions per level were ~25 % of the CPU time)
+        return wp.int32(h & (t - wp.uint32(1)))
+    return wp.int32(h % t)
 
 
 @wp.func

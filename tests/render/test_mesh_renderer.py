@@ -140,3 +140,42 @@ def test_mesh_index_equals_the_gathered_meshes(device):
     torch.testing.assert_close(ga, gb, rtol=1e-4, atol=1e-5)  # summation order differs
     with pytest.raises(ValueError, match="mesh_index"):
         render_mesh(meshes, faces, cams, mesh_index=index[:3])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("lead", [(), (3,), (2, 2)])
+def test_vertex_normals_warp_matches_torch_twin(device, lead):
+    """The Warp kernels (sum of face normals and its adjoint) against the torch twin: values and
+    gradients to float rounding, any leading batch dims, int32 or int64 faces; a vertex without
+    faces has normal 0 and gradient 0."""
+    from havefun.render.mesh_renderer import vertex_normals_ref
+
+    verts, faces = _icosphere(2)
+    gen = torch.Generator().manual_seed(0)
+    x = (verts + 0.05 * torch.randn(*lead, *verts.shape, generator=gen)).to(device)
+    x = torch.cat([x, torch.zeros(*lead, 1, 3, device=device)], -2)  # an isolated vertex
+    g = torch.randn(x.shape, generator=gen).to(device)
+    out = []
+    for backend, f in (("warp", faces), ("torch", faces), ("warp", faces.long())):  # (torch: the default)
+        xi = x.clone().requires_grad_(True)
+        n = vertex_normals(xi, f.to(device), backend=backend)
+        (n * g).sum().backward()
+        out.append((n.detach(), xi.grad))
+    for n, gr in out[1:]:
+        torch.testing.assert_close(out[0][0], n, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(out[0][1], gr, rtol=1e-4, atol=1e-4)
+    assert float(out[0][0][..., -1, :].abs().max()) == 0.0 and float(out[0][1][..., -1, :].abs().max()) == 0.0
+    torch.testing.assert_close(out[0][0], vertex_normals_ref(x, faces.to(device)), rtol=1e-5, atol=1e-5)
+
+
+def test_vertex_normals_warp_gradcheck_and_errors():
+    from havefun.render.mesh_renderer import _FaceNormalAccFn
+
+    verts, faces = _icosphere(1)
+    x = (verts.double() + 0.05 * torch.randn(verts.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(1)))
+    assert torch.autograd.gradcheck(lambda v: _FaceNormalAccFn.apply(v, faces), (x[None].requires_grad_(True),), eps=1e-6, atol=1e-6)
+    assert torch.autograd.gradcheck(lambda v: vertex_normals(v, faces, backend="warp"), (x.clone().requires_grad_(True),), eps=1e-6, atol=1e-5)
+    with pytest.raises(IndexError, match=r"vertex_normals\(\): face indices must be in \[0, 1\]"):
+        vertex_normals(torch.zeros(2, 3), torch.tensor([[0, 1, 2]], dtype=torch.int32), backend="warp")
+    with pytest.raises(ValueError, match="backend must be"):
+        vertex_normals(x, faces, backend="cuda")
