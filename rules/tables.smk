@@ -1,4 +1,5 @@
-# The paper's tables (havefun.tables), Markdown + CSV, and the per-stage cost table.
+# The paper's tables (havefun.tables): Markdown + CSV (mean ± sd over subjects), the per-subject CSV
+# beside it, the paired differences (.pairs.csv), and the per-stage cost table.
 
 # seconds of work: on a cluster they run where Snakemake runs, not as scheduler jobs
 localrules:
@@ -13,6 +14,8 @@ rule table:
     output:
         md=report("results/tables/{table}.md", caption="../workflow/report/table.rst", category="Tables"),
         csv="results/tables/{table}.csv",
+        subjects="results/tables/{table}.subjects.csv",
+        pairs="results/tables/{table}.pairs.csv",
     wildcard_constraints:
         table="|".join(TABLE_RUNS),
     log:
