@@ -262,7 +262,7 @@ def animate(cfg: AnimateConfig) -> dict:
     out_dir = check_out_dir(cfg.out_dir if cfg.out_dir else run / "animate", app="animate", markers=("animate.json",),
                             own=("*.mp4", "contact_sheet.png", "avatar.*"), inputs={f"bvh[{i}]": b for i, b in enumerate(cfg.bvh)},
                             parents_ok={"run_dir": run})
-    ensure_dir(out_dir)
+    ensure_dir(out_dir, writable=True)  # read-only / no permission: one line now, not after the rendering
 
     # ---- once: extraction and skinning transfer
     _sync(device)

@@ -102,6 +102,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     out_dir = check_out_dir(cfg.out_dir if cfg.out_dir else run / "eval", app="evaluate", markers=("metrics.json",),
                             own=("eval_grid.png",), inputs={"subject_dir": subject_dir}, parents_ok={"run_dir": run})
     device = resolve_device(cfg.device)
+    ensure_dir(out_dir, writable=True)  # read-only / no permission: one line now, not after the rendering
     subject = load_subject(subject_dir, splits=("train", "eval"))
     avatar = Avatar.load(run / "avatar.pt", device=device, model_dir=cfg.model_dir)
     if avatar.model.kind != subject.meta.kind or avatar.model.model_id != subject.meta.model:
@@ -135,7 +136,6 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     geometry = geometry_of(avatar, mesh, ev, subject_dir, cfg.geometry_points)
     metrics.update({k: geometry.pop(k) for k in GEOMETRY_KEYS})  # the tables read these top-level keys
     metrics["geometry"] = geometry  # protocol, precision / recall, or the reason there are none
-    ensure_dir(out_dir)
     grid = image_grid(pred.cpu(), ev["rgb"].cpu())
     with atomic_path(out_dir / "eval_grid.png") as tmp:
         iio.imwrite(tmp, grid)

@@ -273,7 +273,6 @@ def _write_renders(run_dir: Path, avatar, tgt: dict) -> None:
         out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"])
     rows = [np.concatenate([out.rgb[i].cpu().numpy(), tgt["rgb"][i].cpu().numpy()], 1) for i in range(len(tgt["cameras"]))]
     img = (np.clip(np.concatenate(rows, 0), 0, 1) * 255).round().astype(np.uint8)
-    (run_dir / "renders").mkdir(parents=True, exist_ok=True)
     with atomic_path(run_dir / "renders" / "train_views.png") as tmp:
         iio.imwrite(tmp, img)
 
@@ -298,7 +297,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     run_dir = check_out_dir(cfg.out_dir, app="reconstruct", markers=("meta.json", "checkpoint.pt"), own=RUN_FILES,
                             inputs={"data.subject_dir": cfg.data.subject_dir, "guidance.checkpoint": cfg.guidance.checkpoint,
                                     "model_dir": cfg.model_dir})
-    ensure_dir(run_dir)
+    ensure_dir(run_dir, writable=True)  # read-only / no permission: one line now, not after the run
     t_start = time.time()
 
     try:

@@ -27,8 +27,14 @@ from havefun.io.errors import OutputError, diagnose
 __all__ = ["atomic_path", "atomic_dir", "write_json_atomic", "save_torch", "ensure_dir", "remove_stale_temporaries"]
 
 
-def ensure_dir(path: str | os.PathLike) -> Path:
-    """``mkdir -p path``; a failure (a file in the way, read-only, no permission) is an :class:`OutputError`."""
+def ensure_dir(path: str | os.PathLike, writable: bool = False) -> Path:
+    """``mkdir -p path``; a failure (a file in the way, read-only, no permission) is an :class:`OutputError`.
+
+    ``writable``: also check that a file can be written there (a one-byte temporary, created and
+    removed), so that a read-only file system or a folder without write permission that already
+    exists fails when a job starts, not after its work (nor inside Hydra, which writes its run
+    folder's ``hydra/*.yaml`` and log before the app runs).
+    """
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -40,6 +46,21 @@ def ensure_dir(path: str | os.PathLike) -> Path:
         raise err from None
     if not path.is_dir():  # mkdir(exist_ok=True) passes over a file of that name on some systems
         raise OutputError(path, f"{path} is a file, not a folder", errno.ENOTDIR)
+    if writable:
+        probe = path / f".write_check.{os.getpid()}.tmp"
+        try:
+            fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                os.write(fd, b"\0")
+            finally:
+                os.close(fd)
+        except OSError as e:
+            raise diagnose(path, e) from None
+        finally:
+            try:
+                os.unlink(probe)
+            except OSError:
+                pass
     return path
 
 

@@ -120,8 +120,9 @@ def require_arguments(app: str, keys: Sequence[str], argv: Sequence[str] | None 
     ``--cfg``, ``--info`` and shell completion are left to Hydra. Returns ``{key: value}`` of the
     command line's ``key=value`` arguments.
 
-    ``run_dir``: the key Hydra makes its run folder of (``out_dir``): it is created here, so that a
-    file in the way, a read-only or full disk is one line rather than a traceback out of Hydra.
+    ``run_dir``: the key Hydra makes its run folder of (``out_dir``): it is created here and a file
+    written there, so that a file in the way, a read-only disk or a folder without write permission
+    is one line rather than a traceback out of Hydra (its run folder's log and ``hydra/*.yaml``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     given = {}
@@ -131,7 +132,9 @@ def require_arguments(app: str, keys: Sequence[str], argv: Sequence[str] | None 
             given[k.lstrip("+~")] = v
     if any(a.startswith(("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "--shell-completion", "-sc")) for a in argv):
         return given
-    missing = [k for k in keys if k not in given]
+    # an empty value (`out_dir=`) or Hydra's null is no value: Hydra would make its run folder in the
+    # current folder (or one named "null") before the app could refuse it
+    missing = [k for k in keys if given.get(k, "").strip() in ("", "null", "None")]
     if missing:
         eg = f" (e.g. {example})" if example else ""
         print(f"{app}: error: {', '.join(missing)} {'is' if len(missing) == 1 else 'are'} required: pass "
@@ -141,5 +144,5 @@ def require_arguments(app: str, keys: Sequence[str], argv: Sequence[str] | None 
         from havefun.io.atomic import ensure_dir
 
         with one_line_errors(app):
-            ensure_dir(given[run_dir].strip("'\""))
+            ensure_dir(given[run_dir].strip("'\""), writable=True)
     return given

@@ -164,3 +164,45 @@ def test_require_arguments(capsys, tmp_path):
     with pytest.raises(SystemExit):
         require_arguments("reconstruct", ["out_dir"], argv=[f"out_dir={f}/run"], run_dir="out_dir")
     assert capsys.readouterr().err == f"reconstruct: error: cannot write {f}/run: {f} is a file, not a folder\n"
+
+
+@pytest.mark.parametrize("code", [errno.EROFS, errno.EACCES])
+def test_ensure_dir_writable_checks_a_file_can_be_written(tmp_path, monkeypatch, capsys, code):
+    """A read-only disk or a folder without write permission that already exists: one line when the job
+    starts (and before Hydra writes its run folder's log and hydra/*.yaml), not after its work."""
+    import havefun.io.atomic as A
+
+    out = tmp_path / "run"
+    out.mkdir()
+    ensure_dir(out, writable=True)
+    assert list(out.iterdir()) == []  # the check leaves nothing behind
+    real = os.open
+
+    def refuse(p, flags, *a, **k):
+        if flags & os.O_CREAT and Path(p).parent == out:
+            raise OSError(code, os.strerror(code), os.fsdecode(p))
+        return real(p, flags, *a, **k)
+
+    monkeypatch.setattr(A.os, "open", refuse)
+    ensure_dir(out)  # no check asked: passes
+    with pytest.raises(OutputError, match=rf"^cannot write {out}: {os.strerror(code)}$"):
+        ensure_dir(out, writable=True)
+    with pytest.raises(SystemExit):
+        require_arguments("reconstruct", ["out_dir"], argv=[f"out_dir={out}"], run_dir="out_dir")
+    assert capsys.readouterr().err == f"reconstruct: error: cannot write {out}: {os.strerror(code)}\n"
+
+
+def test_real_chmod_read_only_folder(tmp_path):
+    if os.geteuid() == 0:
+        pytest.skip("root writes into a mode-0555 folder")
+    out = tmp_path / "ro"
+    out.mkdir()
+    out.chmod(0o555)
+    try:
+        with pytest.raises(OutputError, match=rf"^cannot write {out}: Permission denied$"):
+            ensure_dir(out, writable=True)
+        with pytest.raises(OutputError, match=rf"^cannot write {out / 'a.json'}: Permission denied$"):
+            write_json_atomic(out / "a.json", {})
+    finally:
+        out.chmod(0o755)
+
