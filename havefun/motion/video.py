@@ -168,7 +168,31 @@ def write_video(frames: np.ndarray, path, fps: float, quality: int = 8) -> Path:
         with writer:
             for f in frames:
                 writer.append_data(f)
+        _check_video(tmp, len(frames))
     return path
+
+
+def _check_video(path: Path, num_frames: int) -> None:
+    """Raise ``OSError`` unless ``path`` holds ``num_frames`` frames.
+
+    imageio-ffmpeg does not look at ffmpeg's exit status: on a full disk ffmpeg prints "No space left
+    on device", writes an empty or truncated file and the writer returns as if all went well. The
+    frames are counted by ffmpeg without decoding (``-c copy``, ~50 ms); the atomic writer then keeps
+    the earlier video and reports ``cannot write PATH: CAUSE`` (the file system's state: full, read-only).
+    """
+    import errno
+    import os
+    import stat
+
+    import imageio_ffmpeg
+
+    try:
+        st = os.stat(path)
+        got = imageio_ffmpeg.count_frames_and_secs(str(path))[0] if stat.S_ISREG(st.st_mode) and st.st_size > 0 else 0
+    except (OSError, RuntimeError):  # RuntimeError: ffmpeg could not read it
+        got = 0
+    if got != num_frames:
+        raise OSError(errno.EIO, f"ffmpeg wrote {got} of {num_frames} frames (its messages above say why)")
 
 
 def render_motion_video(mesh: DrivableMesh, motion: Motion, path, *, fps: Optional[float] = None, **kw) -> Path:

@@ -206,3 +206,27 @@ def test_real_chmod_read_only_folder(tmp_path):
     finally:
         out.chmod(0o755)
 
+
+def test_video_writer_checks_what_ffmpeg_wrote(tmp_path, monkeypatch):
+    """imageio-ffmpeg ignores ffmpeg's exit status: on a full disk (here /dev/full, a real ENOSPC to
+    ffmpeg) write_video returned as if all went well and left an empty video. Now the frames are
+    counted: the earlier video stays and the error names the path and the cause."""
+    import numpy as np
+
+    import havefun.io.errors as E
+    from havefun.motion.video import write_video
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    frames = np.zeros((5, 32, 32, 3), np.uint8)
+    dst = write_video(frames, tmp_path / "walk.mp4", 10)
+    good = dst.read_bytes()
+    (tmp_path / f".walk.{os.getpid()}.tmp.mp4").symlink_to("/dev/full")
+    with pytest.raises(OutputError, match=r"^cannot write .*walk.mp4: ffmpeg wrote 0 of 5 frames"):
+        write_video(frames, dst, 10)
+    assert dst.read_bytes() == good and [p.name for p in tmp_path.iterdir()] == ["walk.mp4"]
+    (tmp_path / f".walk.{os.getpid()}.tmp.mp4").symlink_to("/dev/full")
+    monkeypatch.setattr(E, "_filesystem_state", lambda p: (errno.ENOSPC, os.strerror(errno.ENOSPC)))  # as a full disk shows
+    with pytest.raises(OutputError, match=r"^cannot write .*walk.mp4: No space left on device$"):
+        write_video(frames, dst, 10)
+    assert dst.read_bytes() == good
