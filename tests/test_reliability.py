@@ -5,6 +5,7 @@ their config, one-line errors naming the path and the cause, stale temporaries o
 All on the ``test`` preset and tiny subjects (seconds each).
 """
 
+import builtins
 import errno
 import json
 import os
@@ -242,6 +243,25 @@ def test_reconstruct_out_dir_checks(hand_subject, tmp_path, capsys):
         f"reconstruct: error: cannot write {tmp_path / 'file' / 'run'}: {tmp_path / 'file'} is a file, not a folder"
 
 
+@pytest.mark.parametrize("app, given, missing", [
+    ("reconstruct", ["data.subject_dir=S"], "out_dir"),
+    ("reconstruct", ["data.subject_dir=S", "out_dir="], "out_dir"),
+    ("reconstruct", ["data.subject_dir=S", "out_dir=null"], "out_dir"),
+    ("preprocess", ["photos=ALBUM"], "out_dir"),
+    ("generate", ["kind=hand", "out_dir="], "out_dir"),
+    ("fit", ["preprocessed=PRE"], "subject_dir"),
+    ("evaluate", ["run_dir="], "run_dir"),
+    ("animate", [], "run_dir"),
+])
+def test_missing_mandatory_argument_is_one_line_before_hydra(app, given, missing, tmp_path, monkeypatch, capsys):
+    """The issue's probe: out_dir omitted gave Hydra's "error during exception formatting: AssertionError"
+    and 38 lines; an empty out_dir (or null) made Hydra write its run folder into the current folder."""
+    monkeypatch.chdir(tmp_path)
+    code, lines = _app(app, *given, capsys=capsys)
+    assert code == 1 and _one_error(lines, app).startswith(f"{app}: error: {missing} is required: pass {missing}=...")
+    assert list(tmp_path.iterdir()) == []  # no hydra/, no log, no folder named null
+
+
 # ------------------------------------------------------------------ the workflow
 def test_workflow_config_errors_are_one_line_at_dag_time(snakemake_tiny, tmp_path):
     """Typos inside the *_overrides lists fail `snakemake -n` (they used to pass it and fail in the job's
@@ -316,48 +336,143 @@ def test_evaluate_user_errors_are_one_line(hand_run, body_subject, tmp_path, cap
     assert code == 1 and _one_error(lines, "evaluate").startswith("evaluate: error: run_dir is required")
 
 
-def test_write_failures_in_reconstruct_evaluate_animate(hand_subject, hand_run, tmp_path, monkeypatch, capsys):
-    """Disk full, read-only, file in the way: one line naming the path (a full disk showed only
-    "enforce fail at inline_container.cc:672 unexpected pos"); the earlier result stays."""
+# The four file-system failures of the issue in each of the three apps that write results. Each is
+# made as the kernel makes it where that can be done without root or a mount:
+#   ENOSPC  the artifact's temporary is a link to /dev/full (every write to it fails with ENOSPC, as
+#           on a full disk) and statvfs reports no free block under the output folder;
+#   EROFS   the rename that commits an atomic write fails with EROFS (a disk remounted read-only mid-run);
+#   EACCES  the output folder is not writable: chmod 0555 where that binds (not root), else creating
+#           or opening a file for writing in it fails with EACCES (os.open, open);
+#   EEXIST  a file is in the way of the output folder (real).
+# The message is one line naming the path and the cause, and the earlier result in the folder stays.
+_ANIMATE = ["motions=[]", "turntable=true", "turntable_frames=4", "export=false", "resolution=32"]
+_FIRST = {"reconstruct": "config.yaml", "evaluate": "eval_grid.png", "animate": "turntable.mp4"}  # first atomic write
+_FULL = {"reconstruct": "checkpoint.pt", "evaluate": "metrics.json", "animate": "turntable.mp4"}  # torch, json, ffmpeg
+
+
+@pytest.fixture(scope="module")
+def earlier(hand_subject, hand_run, tmp_path_factory):
+    """A good earlier result per app: a reconstruction stopped at its step-3 checkpoint, an evaluation, an animation."""
+    root = tmp_path_factory.mktemp("earlier")
+    reconstruct(_cfg(hand_subject, root / "reconstruct", "stop_after=3"))
+    for app, extra in (("evaluate", []), ("animate", _ANIMATE)):
+        code, _ = _app(app, f"run_dir={hand_run}", f"out_dir={root / app}", *extra)
+        assert code == 0, app
+    return root
+
+
+def _under(p, root) -> bool:
+    return Path(os.path.abspath(os.fsdecode(p))).is_relative_to(root)
+
+
+def _inject(fault, app, out, monkeypatch):
+    """Make the fault happen under ``out``; returns (the path the message must name, the cause)."""
     import havefun.io.atomic as A
 
-    real_save = torch.save
+    if fault == "ENOSPC":
+        target = out / _FULL[app]
+        (out / f".{target.stem}.{os.getpid()}.tmp{target.suffix}").symlink_to("/dev/full")
+        real = os.statvfs
 
-    def full(obj, f, *a, **k):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        def statvfs(p):
+            st = real(p)
+            if not _under(p, out):
+                return st
+            v = list(st)
+            v[3] = v[4] = 0  # f_bfree, f_bavail
+            return os.statvfs_result(v)
 
-    monkeypatch.setattr(torch, "save", full)
-    run = tmp_path / "run"
-    code, lines = _app("reconstruct", f"data.subject_dir={hand_subject}", f"out_dir={run}", "subject=hand", "preset=test", "data.shots=2",
-                       "progress=false", capsys=capsys)
-    assert code == 1 and _one_error(lines, "reconstruct") == f"reconstruct: error: cannot write {run / 'checkpoint.pt'}: No space left on device"
-    assert not list(run.glob(".*tmp*"))
-    monkeypatch.setattr(torch, "save", real_save)
+        monkeypatch.setattr(os, "statvfs", statvfs)
+        return target, os.strerror(errno.ENOSPC)
+    if fault == "EROFS":
+        real = os.replace
 
-    real_replace = os.replace
+        def replace(src, dst, **kw):
+            if _under(dst, out):
+                raise OSError(errno.EROFS, os.strerror(errno.EROFS), os.fsdecode(src))
+            return real(src, dst, **kw)
 
-    def read_only(src, dst):
-        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(src))
+        monkeypatch.setattr(A.os, "replace", replace)
+        return out / _FIRST[app], os.strerror(errno.EROFS)
+    if fault == "EACCES":
+        if os.geteuid() != 0:
+            out.chmod(0o555)
+        else:
+            real = os.open
 
-    monkeypatch.setattr(A.os, "replace", read_only)
-    code, lines = _app("evaluate", f"run_dir={hand_run}", f"out_dir={tmp_path / 'eval'}", capsys=capsys)
-    assert code == 1 and _one_error(lines, "evaluate") == f"evaluate: error: cannot write {tmp_path / 'eval' / 'eval_grid.png'}: Read-only file system"
+            def open_(p, flags, *a, **k):
+                if flags & os.O_CREAT and _under(p, out):
+                    raise OSError(errno.EACCES, os.strerror(errno.EACCES), os.fsdecode(p))
+                return real(p, flags, *a, **k)
+
+            real_builtin = builtins.open
+
+            def builtin_open(file, mode="r", *a, **k):  # Hydra's hydra/*.yaml and log, PIL, json...
+                if isinstance(file, (str, bytes, os.PathLike)) and set(mode) & set("wax+") and _under(file, out):
+                    raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), os.fsdecode(file))
+                return real_builtin(file, mode, *a, **k)
+
+            monkeypatch.setattr(A.os, "open", open_)
+            monkeypatch.setattr(builtins, "open", builtin_open)
+        return out, os.strerror(errno.EACCES)
+    raise AssertionError(fault)
+
+
+@pytest.mark.parametrize("fault", ["ENOSPC", "EROFS", "EACCES", "EEXIST"])
+@pytest.mark.parametrize("app", ["reconstruct", "evaluate", "animate"])
+def test_write_failure_is_one_line_and_keeps_the_earlier_result(app, fault, earlier, hand_subject, hand_run, tmp_path, monkeypatch, capsys):
+    """Disk full, read-only, no permission, a file in the way, in reconstruct, evaluate and animate: one line
+    naming the path and the cause (a full disk showed only "enforce fail at inline_container.cc:672
+    unexpected pos"; ffmpeg's full disk passed as success with an empty video)."""
+    import shutil
+
+    args = {"reconstruct": [f"data.subject_dir={hand_subject}", "subject=hand", "preset=test", "data.shots=2", "progress=false"],
+            "evaluate": [f"run_dir={hand_run}"], "animate": [f"run_dir={hand_run}", *_ANIMATE]}[app]
+    if fault == "EEXIST":
+        (tmp_path / "file").write_text("")
+        out = tmp_path / "file" / app
+        code, lines = _app(app, *args, f"out_dir={out}", capsys=capsys)
+        assert code == 1 and _one_error(lines, app) == f"{app}: error: cannot write {out}: {tmp_path / 'file'} is a file, not a folder"
+        assert (tmp_path / "file").read_text() == ""
+        return
+    out = tmp_path / app
+    shutil.copytree(earlier / app, out)
+    def result():  # hydra/, the log and the new run's config.yaml (out_dir, stop_after) are not the result
+        return {p: b for p, b in _tree(out) if not p.startswith("hydra") and not p.endswith(".log") and p != "config.yaml"}
+
+    before = result()
+    path, cause = _inject(fault, app, out, monkeypatch)
+    try:
+        code, lines = _app(app, *args, f"out_dir={out}", capsys=capsys)
+    finally:
+        out.chmod(0o755)
+    assert code == 1 and _one_error(lines, app) == f"{app}: error: cannot write {path}: {cause}"
+    assert result() == before  # the earlier result as it was, no temporary left
+    if app == "reconstruct":
+        assert _state(out / "checkpoint.pt")["step"] == 3
+
+
+def test_device_cuda_without_cuda_is_one_line(hand_run, capsys):
+    if torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    for app in ("evaluate", "animate"):  # ReconstructionError was not caught: a traceback
+        code, lines = _app(app, f"run_dir={hand_run}", "device=cuda", capsys=capsys)
+        assert code == 1 and "device=cuda requested but CUDA is not available" in _one_error(lines, app)
+    assert not (hand_run / "eval").exists() and not (hand_run / "animate").exists()
+
+
+def test_stale_temporaries_of_a_killed_animation_are_removed_when_the_job_starts(hand_run, tmp_path, capsys):
+    """The issue's probe: a killed animation left `.<name>.<pid>.tmp.mp4` behind after the successful re-run."""
     out = tmp_path / "animate"
     out.mkdir()
-    stale = out / f".walk.{_dead_pid()}.tmp.mp4"  # left by a killed animation
-    stale.write_bytes(b"half")
-    code, lines = _app("animate", f"run_dir={hand_run}", f"out_dir={out}", "motions=[]", "turntable=false", "export=false", "resolution=32",
-                       capsys=capsys)
-    assert code == 1 and _one_error(lines, "animate") == f"animate: error: cannot write {out / 'animate.json'}: Read-only file system"
-    assert not stale.exists()  # removed when the job started
-    monkeypatch.setattr(A.os, "replace", real_replace)
-    (tmp_path / "file").write_text("")
-    code, lines = _app("animate", f"run_dir={hand_run}", f"out_dir={tmp_path / 'file' / 'animate'}", "motions=[]", "turntable=false",
-                       "export=false", capsys=capsys)
-    assert code == 1 and "file is a file, not a folder" in _one_error(lines, "animate")
-    if not torch.cuda.is_available():
-        code, lines = _app("animate", f"run_dir={hand_run}", "device=cuda", capsys=capsys)
-        assert code == 1 and "device=cuda requested but CUDA is not available" in _one_error(lines, "animate")
+    dead = _dead_pid()
+    stale = [out / f".turntable.{dead}.tmp.mp4", out / f".animate.{dead}.tmp.json", out / f".write_check.{dead}.tmp"]
+    for p in stale:
+        p.write_bytes(b"half")
+    (out / f".avatar.{dead}.tmp").mkdir()  # a folder temporary (atomic_dir)
+    code, lines = _app("animate", f"run_dir={hand_run}", f"out_dir={out}", *_ANIMATE, capsys=capsys)
+    assert code == 0, lines
+    assert sorted(p.name for p in out.iterdir()) == ["animate.json", "turntable.mp4"]
 
 
 def test_bad_prior_checkpoint_is_one_line_with_the_right_hint(hand_subject, tmp_path, capsys):
@@ -372,3 +487,63 @@ def test_bad_prior_checkpoint_is_one_line_with_the_right_hint(hand_subject, tmp_
     code, lines = _app("reconstruct", *base, f"out_dir={tmp_path / 'b'}", f"guidance.checkpoint={missing}", capsys=capsys)
     msg = _one_error(lines, "reconstruct")  # was "train_prior --kind hand --out PATH", wrong syntax and kind
     assert code == 1 and f"python -m havefun.guidance.train_prior kind=hand out={missing}" in msg
+
+
+def test_missing_prior_hint_names_the_body_for_a_body(body_subject, tmp_path, capsys):
+    """The issue's probe: the hint said "hand" even for a body."""
+    missing = tmp_path / "none.pt"
+    code, lines = _app("reconstruct", f"data.subject_dir={body_subject}", "subject=body", "preset=test", "data.shots=1", "progress=false",
+                       "guidance=own", f"guidance.checkpoint={missing}", f"out_dir={tmp_path / 'run'}", capsys=capsys)
+    msg = _one_error(lines, "reconstruct")
+    assert code == 1 and msg.endswith(f"(train one: python -m havefun.guidance.train_prior kind=body out={missing})"), msg
+
+
+# ------------------------------------------------------------------ kill -9 and determinism
+def test_kill_9_mid_run_then_rerun_equals_an_unbroken_run(hand_subject, hand_run, tmp_path):
+    """SIGKILL (no handler runs) of a reconstruction once its first checkpoint is written: the re-run
+    resumes from it and ends bit for bit equal to the unbroken run (same settings, same machine)."""
+    import signal
+
+    run = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1")
+    # the same settings as hand_run, as `python -m havefun.reconstruct`, with a pause after each
+    # checkpoint write so that the kill lands mid-run, between two checkpoints
+    wrapper = tmp_path / "slow.py"
+    wrapper.write_text(
+        "import runpy, sys, time\n"
+        "import havefun.io as io\n"
+        "real = io.save_torch\n"
+        "def slow(obj, dst):\n"
+        "    out = real(obj, dst)\n"
+        "    if str(dst).endswith('checkpoint.pt'):\n"
+        "        print('checkpoint', flush=True)\n"
+        "        time.sleep(120)\n"
+        "    return out\n"
+        "io.save_torch = slow\n"
+        "sys.argv = ['havefun.reconstruct', *sys.argv[1:]]\n"
+        "runpy.run_module('havefun.reconstruct', run_name='__main__', alter_sys=True)\n"
+    )
+    args = [f"data.subject_dir={hand_subject}", f"out_dir={run}", "subject=hand", "preset=test", "data.shots=2", "progress=false"]
+    log = tmp_path / "stderr.log"
+    with open(log, "w") as err:
+        p = subprocess.Popen([sys.executable, str(wrapper), *args], stdout=subprocess.PIPE, stderr=err, text=True, env=env, cwd=ROOT)
+    try:
+        line = None
+        while line != "":  # "" at EOF: the child ended before its first checkpoint
+            line = p.stdout.readline()
+            if line.strip() == "checkpoint":
+                break
+        assert line.strip() == "checkpoint", log.read_text()[-3000:]
+        p.send_signal(signal.SIGKILL)
+        assert p.wait(timeout=60) == -signal.SIGKILL
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        p.stdout.close()
+    assert _state(run / "checkpoint.pt")["step"] == 3 and not (run / "avatar.pt").exists()
+    reconstruct(_cfg(hand_subject, run))
+    a, b = _state(hand_run / "avatar.pt")["state_dict"], _state(run / "avatar.pt")["state_dict"]
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], rtol=0, atol=0, msg=k)
+    assert (run / "losses.csv").read_text() == (hand_run / "losses.csv").read_text()
