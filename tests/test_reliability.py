@@ -90,6 +90,17 @@ def test_same_settings_resume_and_cosmetic_keys_are_not_hashed(hand_subject, tmp
     assert "resuming" in capsys.readouterr().err
 
 
+def test_relative_subject_dir_runs_and_resumes_as_the_absolute_one(hand_subject, tmp_path, monkeypatch, capsys):
+    """The workflow passes data.subject_dir=results/benchmark/SUBJECT: the fingerprint opened
+    ROOT/ROOT/subject.json and every reconstruction of the workflow failed."""
+    run = tmp_path / "run"
+    reconstruct(_cfg(hand_subject, run, "stop_after=3"))
+    monkeypatch.chdir(hand_subject.parent)
+    capsys.readouterr()
+    reconstruct(_cfg(hand_subject.name, run, "stop_after=4"))
+    assert "resuming" in capsys.readouterr().err
+
+
 def test_resume_strict_refuses_and_never_starts_over(hand_subject, tmp_path, capsys):
     run = tmp_path / "run"
     reconstruct(_cfg(hand_subject, run, "stop_after=3"))
