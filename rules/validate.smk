@@ -6,14 +6,58 @@ import os
 import sys
 
 
+def _schema_types(schema):
+    t = schema.get("type")
+    return set(t) if isinstance(t, list) else {t}
+
+
+def _coerce(value, schema):
+    """``value`` with the strings of Snakemake's ``--config`` turned into what ``schema`` asks for.
+
+    Snakemake reads ``--config 'benchmark={resolution: 64}'`` with YAML's BaseLoader: every scalar
+    inside a mapping or list is a string ('64', 'true', 'null'), which the schema would refuse as
+    "'64' is not of type 'integer'" and the rules would misuse. A string that parses as the type the
+    schema names (integer, number, boolean, null) becomes that value; anything else is left for the
+    schema to judge."""
+    if not isinstance(schema, dict):
+        return value
+    if isinstance(value, dict):
+        props = schema.get("properties") or {}
+        for k in list(value):
+            if k in props:
+                value[k] = _coerce(value[k], props[k])
+        return value
+    if isinstance(value, list):
+        return [_coerce(v, schema.get("items") or {}) for v in value]
+    if not isinstance(value, str):
+        return value
+    types = _schema_types(schema)
+    if "null" in types and value in ("null", "Null", "NULL", "~"):
+        return None
+    if "string" in types:
+        return value
+    if "boolean" in types and value.lower() in ("true", "false"):
+        return value.lower() == "true"
+    for kind, parse in (("integer", int), ("number", float)):
+        if kind in types:
+            try:
+                return parse(value)
+            except ValueError:
+                pass
+    return value
+
+
 def validate_config_schema(cfg, schema_path):
     """Validate ``cfg`` against the JSON schema at ``schema_path``; a ValueError names the first bad
-    key and what is wrong with it. (Defaults are then filled by Snakemake's validate().)"""
+    key and what is wrong with it. (Defaults are then filled by Snakemake's validate().) The
+    strings of ``--config`` mappings and lists are first converted, in place, to the schema's
+    types (:func:`_coerce`)."""
     import jsonschema
     import yaml
 
     with open(schema_path) as f:
         schema = yaml.safe_load(f)
+    _coerce(cfg, schema)
     validator = jsonschema.Draft202012Validator(schema)
     err = jsonschema.exceptions.best_match(validator.iter_errors(cfg))
     if err is None:

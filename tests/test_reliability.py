@@ -292,6 +292,23 @@ def test_workflow_config_errors_are_one_line_at_dag_time(snakemake_tiny, tmp_pat
         assert len(out.splitlines()) < 15, out  # no schema dump, no long traceback
 
 
+def test_workflow_config_strings_of_the_command_line_get_the_schema_types():
+    """Snakemake reads --config 'benchmark={resolution: 64}' with YAML's BaseLoader (every nested scalar a
+    string): the schema said "'64' is not of type 'integer'" for a good value, and a bad one was not
+    judged by its value."""
+    ns = {}
+    exec((ROOT / "rules" / "validate.smk").read_text(), ns)
+    schema = str(ROOT / "workflow" / "schemas" / "config.schema.yaml")
+    cfg = {"preset": "test", "benchmark": {"body_subjects": "1", "hand_subjects": "0", "resolution": "64", "noise_level": "0.5"},
+           "shots": ["2", "4"], "guidance": {"backend": "zero123", "checkpoint": "null"}, "tables": {}}
+    ns["validate_config_schema"](cfg, schema)
+    assert cfg["benchmark"] == {"body_subjects": 1, "hand_subjects": 0, "resolution": 64, "noise_level": 0.5}
+    assert cfg["shots"] == [2, 4] and cfg["guidance"]["checkpoint"] is None
+    cfg["benchmark"]["resolution"] = "sixty"
+    with pytest.raises(ValueError, match=r"^invalid workflow config at benchmark.resolution: 'sixty' is not of type 'integer'"):
+        ns["validate_config_schema"](cfg, schema)
+
+
 def test_workflow_rerun_on_changed_params_starts_over(tiny_workflow, snakemake_tiny, tmp_path):
     """The issue's probe: --config 'reconstruct_overrides=["loss.mask=0"]' re-ran the job ("Params have
     changed"), the job resumed from the old checkpoint and the old avatar went into the tables under mask: 0."""
