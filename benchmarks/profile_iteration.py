@@ -145,7 +145,7 @@ def setup(cfg):
     crops = R.crop_views(model, tgt, shape[None], cfg.loss.crop_resolution, full) if cfg.kind == "body" and cfg.loss.crops else None
     torch.manual_seed(cfg.optim.seed)
     avatar = Avatar(model, shape, R._avatar_config(cfg)).to(device)
-    perceptual = Perceptual()
+    perceptual = Perceptual.from_config(cfg.loss)
     groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr},
               {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp}]
     if avatar.geometry_parameters():

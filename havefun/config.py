@@ -101,7 +101,12 @@ class LossConfig:
     """Weights of paper Eq. 10–12 (body defaults; the ``subject/hand`` config sets the hand's)."""
 
     rgb: float = 1.0  # MSE of the texture term
-    perceptual: float = 0.1  # LPIPS (or its weights-free substitute) of the texture term
+    perceptual: float = 0.1  # weight of the texture term's perceptual part (LPIPS, Eq. 10)
+    # which perceptual term (docs/METRICS.md): lpips_vgg (the paper's) | lpips_alex | ssim (1 - SSIM; also the
+    # recorded fallback without the LPIPS weights). The CPU default preset runs VGG16 on fewer, smaller images.
+    perceptual_kind: str = "lpips_vgg"
+    perceptual_resolution: int = 0  # LPIPS on the images area-downsampled to this longer side (0: as rendered)
+    perceptual_images: int = 0  # LPIPS on this many images per view batch and step, in turn (0: all)
     normal: float = 0.5  # 1 - cosine
     depth: float = 0.5  # 1 - Pearson
     mask: float = 2.0  # MSE
@@ -196,6 +201,11 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
             problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
         problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
+    if cfg.loss.perceptual_kind not in ("lpips_vgg", "lpips_alex", "ssim"):
+        problems.append(f"loss.perceptual_kind must be lpips_vgg, lpips_alex or ssim, got {cfg.loss.perceptual_kind!r}")
+    for name in ("perceptual_resolution", "perceptual_images"):
+        if getattr(cfg.loss, name) < 0:
+            problems.append(f"loss.{name} must be >= 0 (0 = off), got {getattr(cfg.loss, name)}")
     if cfg.loss.rgb_region not in ("image", "subject"):
         problems.append(f"loss.rgb_region must be 'image' or 'subject', got {cfg.loss.rgb_region!r}")
     # cfg.guidance (GuidanceConfig) validates itself when the config is instantiated

@@ -321,7 +321,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
 
     torch.manual_seed(cfg.optim.seed)
     avatar = Avatar(model, shape, _avatar_config(cfg)).to(device)
-    perceptual = Perceptual()
+    perceptual = Perceptual.from_config(cfg.loss)
     groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr, "name": "table"},
               {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp, "name": "mlp"}]
     if avatar.geometry_parameters():
@@ -394,6 +394,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         except EmptySurfaceError as e:
             raise ReconstructionError(f"the surface vanished at iteration {step} ({e}); last good checkpoint: {ckpt_path if last_good else 'none'}") from e
         terms = {}
+        perceptual.step = step  # which images LPIPS sees this step, when loss.perceptual_images > 0
         out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
         terms.update(_view_losses(out, tgt, cfg, perceptual))
         if crops is not None:

@@ -43,7 +43,7 @@ def test_run_outputs_and_evaluation(hand_subject, tmp_path):
     for name in ("avatar.pt", "checkpoint.pt", "config.yaml", "losses.csv", "meta.json", "renders/train_views.png"):
         assert (run / name).is_file(), name
     meta = json.loads((run / "meta.json").read_text())
-    assert meta["kind"] == "hand" and meta["shots"] == 2 and meta["perceptual"]["name"] in ("ssim", "lpips-vgg")
+    assert meta["kind"] == "hand" and meta["shots"] == 2 and meta["perceptual"]["name"] == "ssim"  # the test preset's
     mesh = meta["mesh"]  # topology of the extracted avatar (havefun.geometry.meshstats)
     for key in ("verts", "faces", "components", "largest_component_face_share", "boundary_edges", "nonmanifold_edges", "watertight", "genus", "unseen_share"):
         assert key in mesh, key
@@ -64,6 +64,28 @@ def test_run_outputs_and_evaluation(hand_subject, tmp_path):
     assert 0 <= geo["fscore_1cm"] <= geo["fscore_2cm"] <= 1 and 0 < geo["normal_consistency"] <= 1
     assert geo["geometry"]["n_points"] == 30000 and geo["geometry"]["gt_mesh"]["faces"] > 0
     assert saved["meta"]["mesh"] == mesh  # evaluate carries the reconstruction's mesh statistics
+
+
+def test_lpips_perceptual_kind_recorded(hand_subject, tmp_path):
+    """The default preset's perceptual term (LPIPS-VGG16, fewer and smaller images) runs in the app and
+    is recorded in meta.json; without the weights it is the recorded 1 - SSIM fallback."""
+    from havefun import lpips
+    from havefun.config import validate_reconstruct
+
+    ok, why = lpips.lpips_status("vgg")
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=2", "loss.perceptual_kind=lpips_vgg",
+                           "loss.perceptual_resolution=32", "loss.perceptual_images=1"))
+    p = json.loads((run / "meta.json").read_text())["perceptual"]
+    assert p["kind_requested"] == "lpips_vgg"
+    if ok:
+        assert p["name"] == "lpips-vgg" and p["fallback"] is False
+        assert p["lpips"]["net"] == "vgg" and p["lpips"]["resolution"] == 32 and p["lpips"]["images_per_call"] == 1
+    else:
+        assert p["name"] == "ssim" and p["fallback"] is True and why in p["reason"]
+    with pytest.raises(ValueError, match=r"loss.perceptual_kind must be lpips_vgg, lpips_alex or ssim, got 'vgg19'"):
+        validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", "loss.perceptual_kind=vgg19"))
+    with pytest.raises(ValueError, match=r"loss.perceptual_images must be >= 0 \(0 = off\), got -1"):
+        validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", "loss.perceptual_images=-1"))
 
 
 def test_losses_decrease(hand_subject, tmp_path):

@@ -9,5 +9,11 @@ model:
     log2_hashmap_size: 16
 loss:
   crop_resolution: 64
+  # Eq. 10's LPIPS-VGG16 on one view and one crop per step, in turn, at 64² (views area-downsampled from 128²):
+  # the term on every view and crop at its size costs ~1.5 s a body step on one CPU core, this ~0.2 s (+70 % a step;
+  # 1 - SSIM: perceptual_kind=ssim; docs/METRICS.md)
+  perceptual_kind: lpips_vgg
+  perceptual_resolution: 64
+  perceptual_images: 1
 optim:
   checkpoint_every: 100

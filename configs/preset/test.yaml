@@ -11,6 +11,7 @@ model:
     log2_hashmap_size: 12
 loss:
   crop_resolution: 24
+  perceptual_kind: ssim   # seconds-long test runs (1 - SSIM: no network)
 optim:
   iterations: 6
   checkpoint_every: 3
