@@ -36,7 +36,7 @@ import torch
 
 from havefun.io import write_json_atomic
 from havefun.losses import ssim_per_image
-from havefun.lpips import load_lpips, lpips_distance, lpips_status
+from havefun.lpips import MIN_SIZE as LPIPS_MIN_SIZE, load_lpips, lpips_distance, lpips_status
 
 __all__ = [
     "psnr",
@@ -263,6 +263,9 @@ def evaluate_views(
     step = max(1, chunk)
     ssim_v = torch.cat([ssim(pred[i : i + step], gt[i : i + step]) for i in range(0, N, step)])
     ok, why = lpips_status(lpips_net)
+    if ok and min(pred.shape[1:3]) < LPIPS_MIN_SIZE[lpips_net]:
+        ok, why = False, (f"the views are {pred.shape[1]}x{pred.shape[2]} px, smaller than LPIPS-{lpips_net}'s "
+                          f"{LPIPS_MIN_SIZE[lpips_net]} px")
     lp = lpips_metric(pred, gt, net=lpips_net, chunk=step) if ok else None
     return {
         "n_views": N,

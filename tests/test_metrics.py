@@ -185,8 +185,12 @@ def test_lpips_metric_chunks_and_backbone(monkeypatch):
     torch.testing.assert_close(out, torch.linspace(0, 1, 5))
     lpips_metric(a, b, net="vgg")
     assert nets == ["alex", "vgg"]
-    ev = evaluate_views(a, b, torch.zeros(5, 12, 12, 1), check_background=False)
+    a, b = torch.zeros(5, 32, 40, 3), torch.ones(5, 32, 40, 3) * torch.linspace(0, 1, 5).view(5, 1, 1, 1)
+    ev = evaluate_views(a, b, torch.zeros(5, 32, 40, 1), check_background=False)
     assert ev["protocol"]["lpips"] == "lpips-alex v0.1" and ev["lpips"]["mean"] == pytest.approx(0.5)
+    # views below AlexNet's 31 px: n/a with the reason, not an error
+    ev = evaluate_views(a[:, :12, :12], b[:, :12, :12], torch.zeros(5, 12, 12, 1), check_background=False)
+    assert ev["lpips"]["mean"] is None and "12x12 px, smaller than LPIPS-alex's 31 px" in ev["lpips"]["reason"]
 
 
 def test_mask_iou_hand_built():
