@@ -94,7 +94,12 @@ def cpu_name() -> str:
 
 
 def git_commit() -> str:
-    """Short commit of the checkout, with ``+ uncommitted changes`` when the tracked tree is dirty."""
+    """Short commit of the checkout, with ``+ uncommitted changes`` when the tracked tree is dirty.
+
+    ``$HAVEFUN_COMMIT`` overrides it: a copy of a worktree sent to the GPU machine is no git checkout,
+    so the command that sends it names the commit it holds."""
+    if os.environ.get("HAVEFUN_COMMIT"):
+        return os.environ["HAVEFUN_COMMIT"]
     try:
         sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True).stdout.strip()

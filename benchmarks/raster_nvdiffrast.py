@@ -35,8 +35,8 @@ INTRO = (
 )
 
 
-def scenes():
-    v, f, src = anny_body()
+def scenes(mesh_file: str | None = None):
+    v, f, src = anny_body(mesh_file)
     yield f"Anny body ({src})", v, f
     for n_lat, n_lon in ((166, 166), (500, 500), (708, 708)):
         v, f = uv_sphere(n_lat, n_lon, noise=0.01)
@@ -49,6 +49,7 @@ def main(argv=None) -> None:
     ap.add_argument("--views", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--mesh-file", default=None, help="the body mesh from this file (benchmarks/raster.py --export-mesh)")
     add_write_args(ap)
     a = ap.parse_args(argv)
     import nvdiffrast.torch as dr
@@ -57,7 +58,7 @@ def main(argv=None) -> None:
     ctx = dr.RasterizeCudaContext(device=device)
     res = a.res
     rows = []
-    for name, verts, faces in scenes():
+    for name, verts, faces in scenes(a.mesh_file):
         for B in a.views:
             pos0 = orbit_clip(verts, B, res, res).to(device)
             tri = faces.to(device).int().contiguous()

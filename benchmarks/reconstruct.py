@@ -102,9 +102,20 @@ def _kernel_table(prof, n_iter: int, top: int = 12) -> tuple[float, list[tuple[s
     return total_us / 1e3 / n_iter, rows[:top]
 
 
+class _Deadline(Exception):
+    """Raised from the optimiser's step once a run's ``deadline_s`` has passed (the run stops there)."""
+
+
 def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_root: Path, guidance: str = "none",
         profile: int = 0, cuda_graph: bool = False, mean_rate: bool = False, prior_size: str = "xl",
-        channels_last: bool = False) -> dict:
+        channels_last: bool = False, deadline_s: float | None = None) -> dict:
+    """One reconstruction of ``iterations`` steps, timed.
+
+    ``deadline_s``: stop after the first iteration that ends more than this many seconds after the start
+    (the schedule stays the full one): the wall time of the iterations done is measured, the rest
+    extrapolated from the steady rate (``done`` in the row). ``profile``: the torch profiler over
+    ``profile`` iterations right after the warm-up (excluded from the steady rate).
+    """
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -133,53 +144,63 @@ def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_r
     real_make = D.make_prior
     if guidance == "zero123":  # the random XL network stands in for a checkpoint folder
         prior = _random_xl(device, cuda_graph, prior_size, channels_last)
-        D.make_prior = lambda gcfg, dev: prior
+        D.make_prior = lambda gcfg, dev, **kw: prior
 
     # time every iteration through the optimiser's step (the end of an iteration). mean_rate: the device
     # is synchronised only at the first steady step and the last (host and device overlap as in a run)
     warm_n = min(5, max(iterations // 2 - 1, 1))
+    prof_end = warm_n + profile if profile and iterations - 1 > warm_n + profile else warm_n  # profiled: (warm_n, prof_end]
     stamps = []
     real_step = torch.optim.Adam.step
     prof_box: dict = {}
+    t0 = time.perf_counter()
 
     def timed_step(self, *a, **k):
         out = real_step(self, *a, **k)
         n = len(stamps)
-        if not mean_rate or n in (warm_n, iterations - 1, iterations - 1 - profile):
+        late = deadline_s is not None and time.perf_counter() - t0 > deadline_s and n > prof_end + 1
+        if not mean_rate or late or n in (warm_n, prof_end, iterations - 1):
             sync(device)
         stamps.append(time.perf_counter())
-        if profile and n == iterations - 1 - profile:  # profile the last `profile` iterations
+        if prof_end > warm_n and n == warm_n:  # profile the iterations right after the warm-up
             from torch.profiler import ProfilerActivity, profile as tprofile
 
             acts = [ProfilerActivity.CUDA] if torch.device(device).type == "cuda" else [ProfilerActivity.CPU]
             prof_box["p"] = tprofile(activities=acts)
             prof_box["p"].__enter__()
             prof_box["t"] = time.perf_counter()
-        if profile and n == iterations - 1 and "p" in prof_box:
+        if prof_end > warm_n and n == prof_end and "p" in prof_box:
             prof_box["wall"] = (time.perf_counter() - prof_box["t"]) / profile
             prof_box["p"].__exit__(None, None, None)
+        if late:
+            raise _Deadline
         return out
 
     torch.optim.Adam.step = timed_step
     t0 = time.perf_counter()
+    stopped = False
     try:
         R.reconstruct(obj)
+    except _Deadline:
+        stopped = True
     finally:
         torch.optim.Adam.step = real_step
         D.make_prior = real_make
     t_end = time.perf_counter()
     per_it = [b - a for a, b in zip(stamps[:-1], stamps[1:])]
-    steady_end = len(stamps) - 1 - profile  # the profiled iterations are not in the steady time
+    steady_start = prof_end  # the profiled iterations are not in the steady time
     if mean_rate:
-        med = (stamps[steady_end] - stamps[warm_n]) / max(steady_end - warm_n, 1)
+        med = (stamps[-1] - stamps[steady_start]) / max(len(stamps) - 1 - steady_start, 1)
     else:
-        warm = per_it[min(5, len(per_it) // 2):steady_end] or per_it
+        warm = per_it[max(min(5, len(per_it) // 2), steady_start):] or per_it
         med = statistics.median(warm)
     setup = stamps[0] - t0 - med if stamps else float("nan")
-    measured = iterations == full_iters
+    done = len(stamps)
+    measured = iterations == full_iters and not stopped
     total = (t_end - t0) if measured else setup + med * full_iters
     row = dict(preset=preset, kind=kind, device=device, res=res, shots=shots, iterations=iterations,
                full_iterations=full_iters, per_it_ms=med * 1e3, setup_s=setup, total_s=total, measured=measured,
+               done=done, wall_done_s=(stamps[-1] - t0) if stamps else float("nan"),
                guidance=guidance, cuda_graph=cuda_graph, channels_last=channels_last,
                cudnn_benchmark=bool(torch.backends.cudnn.benchmark))
     if "p" in prof_box:
@@ -189,14 +210,37 @@ def run(preset: str, kind: str, device: str, iterations: int, shots: int, data_r
     return row
 
 
+def _how(r: dict) -> str:
+    if r["measured"]:
+        return "measured"
+    done = r.get("done", r["iterations"])
+    if done < r["full_iterations"] and "wall_done_s" in r:
+        return (f"{done} of {r['full_iterations']} iterations measured ({r['wall_done_s']:.0f} s wall, set-up included), "
+                "the rest extrapolated")
+    return "extrapolated from {} iterations".format(r["iterations"])
+
+
+def _deadline(specs: list[str] | None, kind: str, guidance: str) -> float | None:
+    """``--deadline-s`` entries ``S``, ``KIND=S`` or ``KIND:GUIDANCE=S``: the most specific one that matches."""
+    best, rank = None, -1
+    for spec in specs or []:
+        key, _, val = spec.rpartition("=")
+        k, _, g = key.partition(":")
+        r = (2 if g else 1) if k else 0
+        if (not k or k == kind) and (not g or g == guidance) and r > rank:
+            best, rank = float(val), r
+    return best
+
+
 def e2e_markdown(rows: list[dict], device: torch.device) -> str:
     """The end-to-end block: machine line, the table, then each profiled row's top kernels."""
-    lines = [machine_line(device, packages=("warp", "diffusers")), "",
+    head = rows[0]["machine"] if rows and "machine" in rows[0] else machine_line(device, packages=("warp", "diffusers"))
+    lines = [head, "",
              "| kind | shots | guidance | ms / iteration | kernel ms / iteration | GPU busy | set-up s | iterations | wall time | |",
              "|---|---:|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         tot = f"{r['total_s'] / 60:.1f} min" if r["total_s"] > 120 else f"{r['total_s']:.1f} s"
-        how = "measured" if r["measured"] else "extrapolated from {} iterations".format(r["iterations"])
+        how = _how(r)
         opts = [o for o, on in (("UNet as CUDA graph", r.get("cuda_graph")), ("channels-last", r.get("channels_last")),
                                  ("cudnn.benchmark", r.get("cudnn_benchmark"))) if on and r["guidance"] != "none"]
         g = r["guidance"] + (f" ({', '.join(opts)})" if opts else "")
@@ -242,6 +286,11 @@ def main(argv=None) -> None:
     p.add_argument("--cuda-graph", action="store_true", help="end to end: replay the prior's UNet forward from a CUDA graph")
     p.add_argument("--channels-last", action="store_true", help="end to end: the prior's UNet and VAE in channels-last layout")
     p.add_argument("--cudnn-benchmark", action="store_true", help="torch.backends.cudnn.benchmark = True (autotuned convolutions)")
+    p.add_argument("--deadline-s", nargs="+", default=None, metavar="[KIND[:GUIDANCE]=]S",
+                   help="end to end: stop a run after S seconds (the schedule stays the full one; the rest is extrapolated)")
+    p.add_argument("--json", type=Path, default=None, help="end to end: append each run's row to this JSON-lines file when it ends")
+    p.add_argument("--from-json", type=Path, default=None,
+                   help="end to end: write the table from rows another run saved with --json (the machine line saved with them)")
     p.add_argument("--prior-size", choices=["xl", "tiny"], default="xl", help="tiny: a test-sized network (CPU smoke runs only)")
     add_write_args(p)
     a = p.parse_args(argv)
@@ -249,6 +298,18 @@ def main(argv=None) -> None:
     root = Path(a.data) if a.data else Path(tempfile.mkdtemp(prefix="havefun-bench-"))
     if a.cudnn_benchmark:
         torch.backends.cudnn.benchmark = True
+    if a.end_to_end and a.from_json is not None:
+        import json
+
+        rows = [json.loads(ln) for ln in a.from_json.read_text().splitlines() if ln.strip()]
+        text = e2e_markdown(rows, None)
+        print("\n" + text)
+        if a.write:
+            section = f"{E2E_TITLE} (`benchmarks/reconstruct.py --end-to-end`)"
+            write_block("reconstruct_e2e:intro", E2E_INTRO, a.perf_file, section=section, first=True)
+            write_block("reconstruct_e2e:cuda", f"### CUDA\n\n{text.strip()}", a.perf_file, section=section)
+            print(f"wrote {a.perf_file}")
+        return
     if a.end_to_end:
         device = "cuda" if a.device == "cpu" and torch.cuda.is_available() else a.device
         rows = []
@@ -262,8 +323,14 @@ def main(argv=None) -> None:
                     with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "configs")):
                         its = int(compose("reconstruct", overrides=[f"subject={k}", "preset=paper", "data.subject_dir=x", "out_dir=y"]).optim.iterations)
                 r = run("paper", k, device, its, shots, root, guidance=g, profile=a.profile, cuda_graph=a.cuda_graph, mean_rate=True,
-                        prior_size=a.prior_size, channels_last=a.channels_last)
+                        prior_size=a.prior_size, channels_last=a.channels_last, deadline_s=_deadline(a.deadline_s, k, g))
+                r["machine"] = machine_line(torch.device(device), packages=("warp", "diffusers"))
                 rows.append(r)
+                if a.json is not None:
+                    import json
+
+                    with open(a.json, "a") as fh:
+                        fh.write(json.dumps(r) + "\n")
                 print(f"{k:5s} {shots} shots guidance={g:8s} {r['per_it_ms']:.1f} ms/it  setup {r['setup_s']:.1f} s  total "
                       f"{r['total_s']:.1f} s ({'measured' if r['measured'] else 'extrapolated'})"
                       + (f"  kernels {r['kernel_ms']:.1f} ms/it (profiled wall {r['prof_wall_ms']:.1f})" if "kernel_ms" in r else ""), flush=True)
