@@ -320,6 +320,9 @@ def main(argv=None) -> None:
                 if its is None:
                     from hydra import compose, initialize_config_dir
 
+                    from havefun.config import register_configs
+
+                    register_configs()
                     with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "configs")):
                         its = int(compose("reconstruct", overrides=[f"subject={k}", "preset=paper", "data.subject_dir=x", "out_dir=y"]).optim.iterations)
                 r = run("paper", k, device, its, shots, root, guidance=g, profile=a.profile, cuda_graph=a.cuda_graph, mean_rate=True,
