@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .._warp import wp
 
-__all__ = ["_closest_face_kernel", "_bary_interp_kernel"]
+__all__ = ["_closest_face_kernel", "_bary_interp_kernel", "_bary_interp_rows_kernel"]
 
 
 @wp.kernel(enable_backward=False)
@@ -48,3 +48,30 @@ def _bary_interp_kernel(
     out[i, c] = (
         bary[i, 0] * attr[faces[f, 0], c] + bary[i, 1] * attr[faces[f, 1], c] + bary[i, 2] * attr[faces[f, 2], c]
     )
+
+
+@wp.kernel(enable_backward=False)
+def _bary_interp_rows_kernel(
+    faces: wp.array2d(dtype=wp.int32),
+    face_idx: wp.array(dtype=wp.int32),
+    bary: wp.array2d(dtype=wp.float32),
+    attr: wp.array2d(dtype=wp.float32),
+    out: wp.array2d(dtype=wp.float32),
+):
+    # one thread per vertex, looping over the channels (the CPU launch: the (vertex, channel)
+    # grid of _bary_interp_kernel costs a thread's set-up per output there); the same sums
+    i = wp.tid()
+    f = face_idx[i]
+    n_c = out.shape[1]
+    if f < 0:
+        for c in range(n_c):
+            out[i, c] = 0.0
+        return
+    a = faces[f, 0]
+    b = faces[f, 1]
+    d = faces[f, 2]
+    w0 = bary[i, 0]
+    w1 = bary[i, 1]
+    w2 = bary[i, 2]
+    for c in range(n_c):
+        out[i, c] = w0 * attr[a, c] + w1 * attr[b, c] + w2 * attr[d, c]

@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 
 from .._warp import arr, device_of, launch, stream_of, to_wp, wp
-from ._skinning_wp import _bary_interp_kernel, _closest_face_kernel
+from ._skinning_wp import _bary_interp_kernel, _bary_interp_rows_kernel, _closest_face_kernel
 from .sdf import TemplateMesh, closest_point_on_triangles_ref
 
 __all__ = [
@@ -91,9 +91,10 @@ def barycentric_interpolate(attr_vxc: torch.Tensor, faces_fx3: torch.Tensor, fac
     n, c = int(face_idx_n.shape[0]), int(attr.shape[1])
     out = torch.empty((n, c), dtype=torch.float32, device=attr.device)
     if n and c:
+        cpu = attr.device.type == "cpu"
         launch(
-            _bary_interp_kernel,
-            (n, c),
+            _bary_interp_rows_kernel if cpu else _bary_interp_kernel,
+            n if cpu else (n, c),
             [
                 arr(faces_fx3.to(torch.int32)),
                 arr(face_idx_n.to(torch.int32)),
