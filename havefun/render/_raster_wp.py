@@ -259,6 +259,20 @@ def _nonfinite_kernel(a: wp.array(dtype=float), stride: int, flag: wp.array(dtyp
 
 
 # ------------------------------------------------------------------------------------ rasterize
+@wp.func
+def _off_screen(p0: wp.vec4, p1: wp.vec4, p2: wp.vec4) -> bool:
+    """All three vertices beyond one side of the view frustum (``|x| > w`` or ``|y| > w`` on the
+    same side): a cheap early out for triangles that :func:`_setup` would cull anyway (their
+    pixel-space box lies at least half a pixel outside the image), e.g. most of a crop's mesh."""
+    if p0[0] > p0[3] and p1[0] > p1[3] and p2[0] > p2[3]:
+        return True
+    if p0[0] < -p0[3] and p1[0] < -p1[3] and p2[0] < -p2[3]:
+        return True
+    if p0[1] > p0[3] and p1[1] > p1[3] and p2[1] > p2[3]:
+        return True
+    return p0[1] < -p0[3] and p1[1] < -p1[3] and p2[1] < -p2[3]
+
+
 @wp.kernel
 def _count_kernel(
     pos: wp.array2d(dtype=wp.vec4),
@@ -269,10 +283,14 @@ def _count_kernel(
 ):
     b, f = wp.tid()
     idx = tri[f]
-    s0, s1, s2, bb, area = _setup(pos[b, idx[0]], pos[b, idx[1]], pos[b, idx[2]], width, height)
+    p0 = pos[b, idx[0]]
+    p1 = pos[b, idx[1]]
+    p2 = pos[b, idx[2]]
     n = int(0)
-    if bb[1] >= bb[0] and bb[3] >= bb[2]:
-        n = ((bb[1] - bb[0]) // _TILE_W + 1) * ((bb[3] - bb[2]) // _TILE_H + 1)
+    if not _off_screen(p0, p1, p2):
+        s0, s1, s2, bb, area = _setup(p0, p1, p2, width, height)
+        if bb[1] >= bb[0] and bb[3] >= bb[2]:
+            n = ((bb[1] - bb[0]) // _TILE_W + 1) * ((bb[3] - bb[2]) // _TILE_H + 1)
     counts[b * tri.shape[0] + f] = n
 
 
@@ -1004,3 +1022,93 @@ def antialias_bwd(
         stream_of(color),
     )
     return (grad_color if want_color else None), (grad_pos if want_pos else None)
+
+
+# ------------------------------------------------------------------------------- edge topology
+@wp.kernel
+def _half_edges_kernel(tri: wp.array(dtype=wp.vec3i), lo: wp.array(dtype=wp.int32), hi: wp.array(dtype=wp.int32)):
+    """End points (smaller in ``lo``, larger in ``hi``) of the half-edges ``h = 3t + k`` (the edge
+    of ``t`` facing its vertex ``k``); -1 for all three of a degenerate triangle."""
+    t = wp.tid()
+    f = tri[t]
+    bad = f[0] == f[1] or f[1] == f[2] or f[2] == f[0]
+    for k in range(3):
+        a = f[(k + 1) % 3]
+        b = f[(k + 2) % 3]
+        if bad:
+            lo[3 * t + k] = -1
+            hi[3 * t + k] = -1
+        else:
+            lo[3 * t + k] = wp.min(a, b)
+            hi[3 * t + k] = wp.max(a, b)
+
+
+@wp.kernel
+def _pair_half_edges_kernel(
+    lo: wp.array(dtype=wp.int32),  # [3F]
+    hi: wp.array(dtype=wp.int32),  # [3F]
+    n_verts: int,
+    start: wp.array(dtype=wp.int32),  # [V + 1] scratch
+    bucket: wp.array(dtype=wp.int32),  # [3F] scratch
+    partner: wp.array(dtype=wp.int32),  # [3F] out: the paired half-edge or -1
+):
+    """The pairing of the stable-sort twin (``_raster_ref.edge_topology``), sequentially (one
+    thread, for the CPU): among the half-edges of one undirected edge, in increasing ``h``, each is
+    paired with the next one and the last with the one before it, as adjacent entries of the
+    stably sorted key list are. The half-edges are bucketed by their smaller end point (a stable
+    counting sort), then matched by the larger one inside each (small) bucket."""
+    n = lo.shape[0]
+    for v in range(n_verts + 1):
+        start[v] = 0
+    for h in range(n):
+        partner[h] = -1
+        if lo[h] >= 0:
+            start[lo[h] + 1] = start[lo[h] + 1] + 1
+    for v in range(n_verts):
+        start[v + 1] = start[v + 1] + start[v]
+    for h in range(n):  # stable scatter; start[v] ends as the end of bucket v
+        a = lo[h]
+        if a >= 0:
+            bucket[start[a]] = h
+            start[a] = start[a] + 1
+    begin = int(0)
+    for v in range(n_verts):
+        end = start[v]
+        for i in range(begin, end):
+            h = bucket[i]
+            b = hi[h]
+            for j in range(i + 1, end):
+                g = bucket[j]
+                if hi[g] == b:
+                    partner[h] = g  # the next of its key
+                    if partner[g] < 0:
+                        partner[g] = h  # until g finds its own next: the one before it
+                    break
+        begin = end
+
+
+@wp.kernel
+def _opposite_kernel(tri: wp.array(dtype=wp.int32), partner: wp.array(dtype=wp.int32), opp: wp.array(dtype=wp.int32)):
+    h = wp.tid()
+    p = partner[h]
+    if p >= 0:
+        opp[h] = tri[p]  # the vertex opposite half-edge p = 3t + k is tri[t, k]
+    else:
+        opp[h] = -1
+
+
+def edge_topology_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
+    """``opp [F, 3]`` int32 of ``tri [F, 3]`` int32 (contiguous, on the CPU, indices in
+    ``[0, n_verts)``): the same result as the torch twin, by a counting sort instead of a sort."""
+    F = tri.shape[0]
+    opp = torch.empty((F, 3), dtype=torch.int32)
+    if F == 0:
+        return opp
+    n = 3 * F
+    scratch = torch.empty(n_verts + 1 + 4 * n, dtype=torch.int32)
+    start, lo, hi, bucket, partner = scratch.split([n_verts + 1, n, n, n, n])
+    tri_wp = arr(tri, dtype=wp.vec3i)
+    launch(_half_edges_kernel, F, [tri_wp, arr(lo), arr(hi)], "cpu")
+    launch(_pair_half_edges_kernel, 1, [arr(lo), arr(hi), int(n_verts), arr(start), arr(bucket), arr(partner)], "cpu")
+    launch(_opposite_kernel, n, [arr(tri.view(-1)), arr(partner), arr(opp.view(-1))], "cpu")
+    return opp

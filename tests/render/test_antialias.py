@@ -77,6 +77,22 @@ class TestTopology:
         assert int(opp[0, 2]) in (3, 4) and int(opp[1, 2]) in (2, 4) and int(opp[2, 2]) in (2, 3)
         assert edge_topology(torch.zeros((0, 3), dtype=torch.int32)).shape == (0, 3)
 
+    def test_cpu_kernels_equal_the_sort_twin(self):
+        """The CPU path (a counting sort and a sequential pairing in Warp kernels) gives exactly the
+        torch twin's pairing: random small meshes full of non-manifold edges, degenerate triangles
+        and boundaries, and a large closed one."""
+        from havefun.render._raster_ref import edge_topology as ref
+        from havefun.render._raster_wp import edge_topology_cpu
+
+        g = torch.Generator().manual_seed(0)
+        for _ in range(200):
+            V = int(torch.randint(3, 12, (1,), generator=g))
+            tri = torch.randint(0, V, (int(torch.randint(1, 30, (1,), generator=g)), 3), generator=g, dtype=torch.int32)
+            assert torch.equal(edge_topology_cpu(tri, V), ref(tri))
+            assert torch.equal(edge_topology(tri.clone()), ref(tri))
+        _, tri = octahedron_scene(1)
+        assert torch.equal(edge_topology_cpu(tri.contiguous(), int(tri.max()) + 1), ref(tri))
+
     def test_cached_per_tensor_and_version(self):
         tri = torch.tensor([[0, 1, 2], [0, 2, 3]], dtype=torch.int32)
         a = edge_topology(tri)

@@ -82,6 +82,18 @@ class TestAgainstReference:
         r_ref = rasterize(pos, tri, (40, 56), backend="torch")
         assert_rast_close(r_wp, r_ref)
 
+    def test_mostly_off_screen_like_a_crop(self, device):
+        # a crop's view: most triangles beyond one side of the frustum (the count kernel's early
+        # out), some straddling it; and the same vertices snapped to just outside each border
+        pos, tri = random_scene(B=3, V=200, F=300, seed=7, spread=4.0)
+        edge = pos.clone()
+        edge[..., 0] = torch.where(edge[..., 0].abs() > edge[..., 3], torch.sign(edge[..., 0]) * edge[..., 3] * 1.0001, edge[..., 0])
+        for p in (pos, edge):
+            p, t = p.to(device), tri.to(device)
+            r_wp = rasterize(p, t, (16, 20))
+            assert torch.equal(r_wp[..., 3] > 0, rasterize(p, t, (16, 20), backend="torch")[..., 3] > 0)
+            assert_rast_close(r_wp, rasterize(p, t, (16, 20), backend="torch"))
+
     def test_deterministic(self, device):
         pos, tri = random_scene(seed=4, F=30)
         pos, tri = pos.to(device), tri.to(device)
