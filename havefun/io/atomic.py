@@ -119,7 +119,11 @@ def atomic_path(dst: str | os.PathLike) -> Iterator[Path]:
 
 @contextmanager
 def atomic_dir(dst: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary directory; on success it replaces ``dst`` (an existing ``dst`` is removed)."""
+    """Yield a temporary directory; on success it replaces ``dst`` (an existing ``dst`` is removed).
+
+    On an exception ``dst`` is left as it was: a failed run never replaces an earlier result, not even
+    in part. A failed write inside the block is reported for its place in ``dst`` (``cannot write
+    DST/metrics.json: ...``), not in the temporary."""
     dst = Path(dst)
     _ensure_parent(dst)
     tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
@@ -142,6 +146,11 @@ def atomic_dir(dst: str | os.PathLike) -> Iterator[Path]:
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, dst)
+    except OutputError as e:  # a nested atomic writer's: name the file where it was meant to end up
+        p = Path(e.path)
+        if p.is_relative_to(tmp):
+            raise OutputError(dst / p.relative_to(tmp), e.cause, e.errno) from e
+        raise
     except (OSError, RuntimeError) as e:
         where = _write_failure(e, tmp, dst)
         if where is None:

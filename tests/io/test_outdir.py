@@ -230,3 +230,20 @@ def test_video_writer_checks_what_ffmpeg_wrote(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match=r"^cannot write .*walk.mp4: No space left on device$"):
         write_video(frames, dst, 10)
     assert dst.read_bytes() == good
+
+
+def test_atomic_dir_names_a_nested_failed_write_where_it_was_meant_to_go(tmp_path):
+    """A failed write inside an atomic folder names DST/metrics.json, not the hidden temporary folder;
+    the earlier folder stays whole."""
+    dst = tmp_path / "eval"
+    dst.mkdir()
+    (dst / "metrics.json").write_text("earlier")
+    (dst / "eval_grid.png").write_bytes(b"earlier")
+    with pytest.raises(OutputError) as e:
+        with atomic_dir(dst) as tmp:
+            (tmp / "eval_grid.png").write_bytes(b"new")
+            with atomic_path(tmp / "metrics.json"):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    assert str(e.value) == f"cannot write {dst / 'metrics.json'}: No space left on device"
+    assert (dst / "metrics.json").read_text() == "earlier" and (dst / "eval_grid.png").read_bytes() == b"earlier"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval"]
