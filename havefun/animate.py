@@ -14,8 +14,11 @@ only (:func:`havefun.motion.drive`). Writes into ``out_dir`` (default ``RUN/anim
 * with ``export=true``: ``avatar.glb`` (rigged, baked texture, the motions as clips),
   ``avatar.html`` (the three.js viewer; three.js ships with the package) and
   ``avatar.obj/.mtl/.png`` (:func:`havefun.export.export_avatar`);
-* ``animate.json`` last (atomically): what was written, the mesh size and the measured frames per
-  second of driving (LBS only) and of rendering.
+* ``animate.json`` last: what was written, the mesh size and the measured frames per second of
+  driving (LBS only) and of rendering.
+
+All of it is written into a hidden temporary folder beside ``out_dir`` that replaces ``out_dir`` when
+everything is written: a failed or killed run leaves the earlier animation as it was.
 
 Motions: the built-in library (default: every motion for the avatar's kind,
 :func:`havefun.motion.list_motions`) and BVH files (retargeted to the Anny rig,
@@ -237,7 +240,7 @@ def animate(cfg: AnimateConfig) -> dict:
             checkpoint.
     """
     from havefun.avatar import Avatar
-    from havefun.io import check_out_dir, ensure_dir, write_json_atomic
+    from havefun.io import atomic_dir, check_out_dir, ensure_dir, write_json_atomic
     from havefun.motion import contact_sheet, render_frames, render_motion, write_video
     from havefun.motion.video import fit_cameras
     from havefun.reconstruct import resolve_device
@@ -264,109 +267,112 @@ def animate(cfg: AnimateConfig) -> dict:
                             parents_ok={"run_dir": run})
     ensure_dir(out_dir, writable=True)  # read-only / no permission: one line now, not after the rendering
 
-    # ---- once: extraction and skinning transfer
-    _sync(device)
-    t0 = time.perf_counter()
-    mesh = drivable_mesh(avatar, cfg.color)
-    _sync(device)
-    extract_s = time.perf_counter() - t0
-    print(f"[animate] {run}: {kind} avatar ({avatar.method}), mesh {mesh.num_verts} verts / {int(mesh.faces.shape[0])} faces, "
-          f"extracted + skinning transferred once in {extract_s:.2f} s, device {device}")
-
-    # warm-up (Warp module load, allocator), excluded from the timings
-    with torch.no_grad():
-        v0 = mesh.drive(motions[0].slice(0, 1)) if motions else mesh.verts[None]
-        render_frames(mesh, v0, fit_cameras(v0[0], [cfg.azimuth], width=cfg.resolution, height=cfg.resolution), batch_size=1)
-
-    records, rows = [], {}
-    drive_s = render_s = 0.0
-    n_frames = 0
-    for m, source in loaded:
+    # everything is written into a temporary folder that replaces out_dir at the end: a failed run never
+    # replaces the earlier animation, not even in part (havefun.io.atomic_dir)
+    with atomic_dir(out_dir) as work:
+        # ---- once: extraction and skinning transfer
         _sync(device)
         t0 = time.perf_counter()
-        verts = mesh.drive(m, batch_size=cfg.batch_size)
+        mesh = drivable_mesh(avatar, cfg.color)
         _sync(device)
-        t1 = time.perf_counter()
-        frames = render_motion(mesh, m, resolution=cfg.resolution, azimuth_deg=cfg.azimuth, orbit_deg=cfg.orbit,
-                               verts_tv3=verts, batch_size=cfg.render_batch)
-        _sync(device)
-        t2 = time.perf_counter()
-        video = write_video(frames, out_dir / f"{m.name}.mp4", m.fps)
-        d, r = t1 - t0, t2 - t1
-        drive_s, render_s, n_frames = drive_s + d, render_s + r, n_frames + m.num_frames
-        idx_cols = torch.linspace(0, m.num_frames - 1, min(cfg.sheet_columns, m.num_frames)).round().long().tolist()
-        rows[m.name] = frames[idx_cols]  # only the sheet's columns are kept in memory
-        rec = {"name": m.name, "source": source, "frames": m.num_frames, "fps": m.fps,
-               "video": video.name, "drive_s": d, "render_s": r, "drive_fps": m.num_frames / max(d, 1e-9),
-               "render_fps": m.num_frames / max(r, 1e-9), "sheet_frames": idx_cols}
-        records.append(rec)
-        print(f"[animate] {m.name}: {m.num_frames} frames, driving (LBS) {rec['drive_fps']:.1f} frames/s, "
-              f"rendering {rec['render_fps']:.1f} frames/s at {cfg.resolution}² -> {video}")
+        extract_s = time.perf_counter() - t0
+        print(f"[animate] {run}: {kind} avatar ({avatar.method}), mesh {mesh.num_verts} verts / {int(mesh.faces.shape[0])} faces, "
+              f"extracted + skinning transferred once in {extract_s:.2f} s, device {device}")
 
-    turntable = None
-    if cfg.turntable:
-        from havefun.motion import render_turntable
+        # warm-up (Warp module load, allocator), excluded from the timings
+        with torch.no_grad():
+            v0 = mesh.drive(motions[0].slice(0, 1)) if motions else mesh.verts[None]
+            render_frames(mesh, v0, fit_cameras(v0[0], [cfg.azimuth], width=cfg.resolution, height=cfg.resolution), batch_size=1)
 
-        _sync(device)
-        t0 = time.perf_counter()
-        tt = render_turntable(mesh, None, num_frames=cfg.turntable_frames, resolution=cfg.resolution, batch_size=cfg.render_batch)
-        _sync(device)
-        tt_s = time.perf_counter() - t0
-        path = write_video(tt, out_dir / "turntable.mp4", 24.0)
-        turntable = {"video": path.name, "frames": cfg.turntable_frames, "render_fps": cfg.turntable_frames / max(tt_s, 1e-9)}
-        print(f"[animate] turntable: {cfg.turntable_frames} frames, rendering {turntable['render_fps']:.1f} frames/s -> {path}")
+        records, rows = [], {}
+        drive_s = render_s = 0.0
+        n_frames = 0
+        for m, source in loaded:
+            _sync(device)
+            t0 = time.perf_counter()
+            verts = mesh.drive(m, batch_size=cfg.batch_size)
+            _sync(device)
+            t1 = time.perf_counter()
+            frames = render_motion(mesh, m, resolution=cfg.resolution, azimuth_deg=cfg.azimuth, orbit_deg=cfg.orbit,
+                                   verts_tv3=verts, batch_size=cfg.render_batch)
+            _sync(device)
+            t2 = time.perf_counter()
+            video = write_video(frames, work / f"{m.name}.mp4", m.fps)
+            d, r = t1 - t0, t2 - t1
+            drive_s, render_s, n_frames = drive_s + d, render_s + r, n_frames + m.num_frames
+            idx_cols = torch.linspace(0, m.num_frames - 1, min(cfg.sheet_columns, m.num_frames)).round().long().tolist()
+            rows[m.name] = frames[idx_cols]  # only the sheet's columns are kept in memory
+            rec = {"name": m.name, "source": source, "frames": m.num_frames, "fps": m.fps,
+                   "video": video.name, "drive_s": d, "render_s": r, "drive_fps": m.num_frames / max(d, 1e-9),
+                   "render_fps": m.num_frames / max(r, 1e-9), "sheet_frames": idx_cols}
+            records.append(rec)
+            print(f"[animate] {m.name}: {m.num_frames} frames, driving (LBS) {rec['drive_fps']:.1f} frames/s, "
+                  f"rendering {rec['render_fps']:.1f} frames/s at {cfg.resolution}² -> {out_dir / video.name}")
 
-    sheet = None
-    if rows:
-        sheet = out_dir / "contact_sheet.png"
-        contact_sheet(rows, sheet, columns=cfg.sheet_columns, tile=cfg.sheet_tile)
-        print(f"[animate] contact sheet -> {sheet}")
+        turntable = None
+        if cfg.turntable:
+            from havefun.motion import render_turntable
 
-    exported = None
-    if cfg.export:
-        from havefun.export import export_avatar, find_three, read_glb, three_version
-        from havefun.export.viewer import ThreeNotFoundError
+            _sync(device)
+            t0 = time.perf_counter()
+            tt = render_turntable(mesh, None, num_frames=cfg.turntable_frames, resolution=cfg.resolution, batch_size=cfg.render_batch)
+            _sync(device)
+            tt_s = time.perf_counter() - t0
+            path = write_video(tt, work / "turntable.mp4", 24.0)
+            turntable = {"video": path.name, "frames": cfg.turntable_frames, "render_fps": cfg.turntable_frames / max(tt_s, 1e-9)}
+            print(f"[animate] turntable: {cfg.turntable_frames} frames, rendering {turntable['render_fps']:.1f} frames/s -> {out_dir / path.name}")
 
-        try:
-            root = find_three()
-            viewer = {"written": True, "three": three_version(root), "three_dir": str(root)}
-        except ThreeNotFoundError as e:
-            viewer = {"written": False, "skipped": str(e)}
-        t0 = time.perf_counter()
-        files = export_avatar(mesh, out_dir / "avatar", motions, texture_resolution=cfg.texture_resolution, require_viewer=cfg.require_viewer)
-        viewer["written"] = "html" in files
-        doc, _ = read_glb(files["glb"])
-        exported = {"files": {k: p.name for k, p in files.items()}, "clips": [a["name"] for a in doc.get("animations", [])],
-                    "glb_vertices": int(doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["count"]),
-                    "viewer": viewer, "seconds": time.perf_counter() - t0}
-        print(f"[animate] exported {', '.join(p.name for p in files.values())} ({len(exported['clips'])} clips)"
-              + (f"; viewer with three.js {viewer['three']}" if viewer["written"] else f"; viewer: skipped ({viewer.get('skipped', '?')})"))
+        sheet = None
+        if rows:
+            sheet = work / "contact_sheet.png"
+            contact_sheet(rows, sheet, columns=cfg.sheet_columns, tile=cfg.sheet_tile)
+            print(f"[animate] contact sheet -> {out_dir / sheet.name}")
 
-    summary = {
-        "run_dir": str(run),
-        "out_dir": str(out_dir),
-        "subject": meta.get("subject"),
-        "kind": kind,
-        "method": avatar.method,
-        "variant": meta.get("variant", ""),
-        "shots": meta.get("shots"),
-        "device": str(device),
-        "resolution": cfg.resolution,
-        "color": cfg.color,
-        "orbit_deg": cfg.orbit,
-        "mesh": {"verts": mesh.num_verts, "faces": int(mesh.faces.shape[0]), "joints": model.num_joints,
-                 "expressions": 0 if mesh.E is None else int(mesh.E.shape[2])},
-        "extract_s": extract_s,
-        "frames": n_frames,
-        "drive_fps": n_frames / max(drive_s, 1e-9) if n_frames else None,  # LBS only, all motions
-        "render_fps": n_frames / max(render_s, 1e-9) if n_frames else None,  # rasterize + colour + shade
-        "motions": records,
-        "turntable": turntable,
-        "contact_sheet": None if sheet is None else sheet.name,
-        "export": exported,
-        "seconds": time.perf_counter() - t_start,
-    }
-    write_json_atomic(out_dir / "animate.json", summary)
+        exported = None
+        if cfg.export:
+            from havefun.export import export_avatar, find_three, read_glb, three_version
+            from havefun.export.viewer import ThreeNotFoundError
+
+            try:
+                root = find_three()
+                viewer = {"written": True, "three": three_version(root), "three_dir": str(root)}
+            except ThreeNotFoundError as e:
+                viewer = {"written": False, "skipped": str(e)}
+            t0 = time.perf_counter()
+            files = export_avatar(mesh, work / "avatar", motions, texture_resolution=cfg.texture_resolution, require_viewer=cfg.require_viewer)
+            viewer["written"] = "html" in files
+            doc, _ = read_glb(files["glb"])
+            exported = {"files": {k: p.name for k, p in files.items()}, "clips": [a["name"] for a in doc.get("animations", [])],
+                        "glb_vertices": int(doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["count"]),
+                        "viewer": viewer, "seconds": time.perf_counter() - t0}
+            print(f"[animate] exported {', '.join(p.name for p in files.values())} ({len(exported['clips'])} clips)"
+                  + (f"; viewer with three.js {viewer['three']}" if viewer["written"] else f"; viewer: skipped ({viewer.get('skipped', '?')})"))
+
+        summary = {
+            "run_dir": str(run),
+            "out_dir": str(out_dir),
+            "subject": meta.get("subject"),
+            "kind": kind,
+            "method": avatar.method,
+            "variant": meta.get("variant", ""),
+            "shots": meta.get("shots"),
+            "device": str(device),
+            "resolution": cfg.resolution,
+            "color": cfg.color,
+            "orbit_deg": cfg.orbit,
+            "mesh": {"verts": mesh.num_verts, "faces": int(mesh.faces.shape[0]), "joints": model.num_joints,
+                     "expressions": 0 if mesh.E is None else int(mesh.E.shape[2])},
+            "extract_s": extract_s,
+            "frames": n_frames,
+            "drive_fps": n_frames / max(drive_s, 1e-9) if n_frames else None,  # LBS only, all motions
+            "render_fps": n_frames / max(render_s, 1e-9) if n_frames else None,  # rasterize + colour + shade
+            "motions": records,
+            "turntable": turntable,
+            "contact_sheet": None if sheet is None else sheet.name,
+            "export": exported,
+            "seconds": time.perf_counter() - t_start,
+        }
+        write_json_atomic(work / "animate.json", summary)
     if n_frames:
         print(f"[animate] {n_frames} frames: driving (LBS only) {summary['drive_fps']:.1f} frames/s, "
               f"rendering {summary['render_fps']:.1f} frames/s ({cfg.resolution}², color={cfg.color}, {device}) -> {out_dir / 'animate.json'}")

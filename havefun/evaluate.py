@@ -81,7 +81,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
 
     from havefun.avatar import Avatar
     from havefun.data.loader import load_subject
-    from havefun.io import atomic_path
+    from havefun.io import atomic_dir
     from havefun.metrics import evaluate_views, image_grid, write_metrics_json
     from havefun.reconstruct import resolve_device
 
@@ -137,12 +137,12 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     metrics.update({k: geometry.pop(k) for k in GEOMETRY_KEYS})  # the tables read these top-level keys
     metrics["geometry"] = geometry  # protocol, precision / recall, or the reason there are none
     grid = image_grid(pred.cpu(), ev["rgb"].cpu())
-    with atomic_path(out_dir / "eval_grid.png") as tmp:
-        iio.imwrite(tmp, grid)
     info = {"run_dir": str(run), "subject": str(subject_dir), "method": meta.get("method"), "variant": meta.get("variant", ""), "shots": shots,
             "kind": subject.meta.kind, "model": subject.meta.model, "n_views": len(cams),
             "mesh": meta.get("mesh")}  # the avatar's topology as the reconstruction measured it (meshstats)
-    write_metrics_json(out_dir / "metrics.json", metrics, info)
+    with atomic_dir(out_dir) as tmp:  # the grid and the metrics replace the earlier ones together, or not at all
+        iio.imwrite(tmp / "eval_grid.png", grid)
+        write_metrics_json(tmp / "metrics.json", metrics, info)
     return metrics
 
 

@@ -366,16 +366,18 @@ def test_evaluate_user_errors_are_one_line(hand_run, body_subject, tmp_path, cap
 
 # The four file-system failures of the issue in each of the three apps that write results. Each is
 # made as the kernel makes it where that can be done without root or a mount:
-#   ENOSPC  the artifact's temporary is a link to /dev/full (every write to it fails with ENOSPC, as
-#           on a full disk) and statvfs reports no free block under the output folder;
-#   EROFS   the rename that commits an atomic write fails with EROFS (a disk remounted read-only mid-run);
+#   ENOSPC  the artifact's temporary is opened on /dev/full (every write to it fails with ENOSPC, as
+#           on a full disk; ffmpeg gets a link to it) and statvfs reports no free block there;
+#   EROFS   the rename that commits the artifact fails with EROFS (a disk remounted read-only mid-run);
 #   EACCES  the output folder is not writable: chmod 0555 where that binds (not root), else creating
-#           or opening a file for writing in it fails with EACCES (os.open, open);
+#           or opening a file for writing there fails with EACCES (os.open, open);
 #   EEXIST  a file is in the way of the output folder (real).
-# The message is one line naming the path and the cause, and the earlier result in the folder stays.
+# The message is one line naming the path and the cause, and the earlier result in the folder stays,
+# all of it: evaluate and animate replace their folder as a whole (the earlier files are given
+# distinct contents first, so that a file rewritten before the failure would show).
 _ANIMATE = ["motions=[]", "turntable=true", "turntable_frames=4", "export=false", "resolution=32"]
-_FIRST = {"reconstruct": "config.yaml", "evaluate": "eval_grid.png", "animate": "turntable.mp4"}  # first atomic write
 _FULL = {"reconstruct": "checkpoint.pt", "evaluate": "metrics.json", "animate": "turntable.mp4"}  # torch, json, ffmpeg
+_ROFS = {"reconstruct": "config.yaml", "evaluate": "metrics.json", "animate": "animate.json"}  # the first, the last, the last
 
 
 @pytest.fixture(scope="module")
@@ -393,55 +395,74 @@ def _under(p, root) -> bool:
     return Path(os.path.abspath(os.fsdecode(p))).is_relative_to(root)
 
 
+def _is_temp_of(p, target: Path) -> bool:
+    """``p`` is the atomic writer's temporary of ``target``'s name (in the folder or in its temporary twin)."""
+    return Path(os.fsdecode(p)).name == f".{target.stem}.{os.getpid()}.tmp{target.suffix}"
+
+
 def _inject(fault, app, out, monkeypatch):
-    """Make the fault happen under ``out``; returns (the path the message must name, the cause)."""
+    """Make the fault happen under ``out`` (or its temporary twin beside it); returns (the path the
+    message must name, the cause)."""
+    import imageio.v2
+
     import havefun.io.atomic as A
 
+    where = out.parent  # out and the temporary folder that replaces it
     if fault == "ENOSPC":
         target = out / _FULL[app]
-        (out / f".{target.stem}.{os.getpid()}.tmp{target.suffix}").symlink_to("/dev/full")
-        real = os.statvfs
+        real_open, real_writer, real_statvfs = builtins.open, imageio.v2.get_writer, os.statvfs
+
+        def open_(file, mode="r", *a, **k):
+            if isinstance(file, (str, os.PathLike)) and set(mode) & set("wax+") and _under(file, where) and _is_temp_of(file, target):
+                return real_open("/dev/full", mode.replace("x", "w"), *a, **k)
+            return real_open(file, mode, *a, **k)
+
+        def get_writer(uri, *a, **k):  # ffmpeg opens the file itself
+            if _under(uri, where) and _is_temp_of(uri, target):
+                Path(uri).symlink_to("/dev/full")
+            return real_writer(uri, *a, **k)
 
         def statvfs(p):
-            st = real(p)
-            if not _under(p, out):
+            st = real_statvfs(p)
+            if not _under(p, where):
                 return st
             v = list(st)
             v[3] = v[4] = 0  # f_bfree, f_bavail
             return os.statvfs_result(v)
 
+        monkeypatch.setattr(builtins, "open", open_)
+        monkeypatch.setattr(imageio.v2, "get_writer", get_writer)
         monkeypatch.setattr(os, "statvfs", statvfs)
         return target, os.strerror(errno.ENOSPC)
     if fault == "EROFS":
+        target = out / _ROFS[app]
         real = os.replace
 
         def replace(src, dst, **kw):
-            if _under(dst, out):
+            if _under(dst, where) and Path(os.fsdecode(dst)).name == target.name:
                 raise OSError(errno.EROFS, os.strerror(errno.EROFS), os.fsdecode(src))
             return real(src, dst, **kw)
 
         monkeypatch.setattr(A.os, "replace", replace)
-        return out / _FIRST[app], os.strerror(errno.EROFS)
+        return target, os.strerror(errno.EROFS)
     if fault == "EACCES":
         if os.geteuid() != 0:
             out.chmod(0o555)
         else:
-            real = os.open
+            real, real_builtin = os.open, builtins.open
 
-            def open_(p, flags, *a, **k):
-                if flags & os.O_CREAT and _under(p, out):
+            def os_open(p, flags, *a, **k):
+                if flags & os.O_CREAT and _under(p, where):
                     raise OSError(errno.EACCES, os.strerror(errno.EACCES), os.fsdecode(p))
                 return real(p, flags, *a, **k)
 
-            real_builtin = builtins.open
-
-            def builtin_open(file, mode="r", *a, **k):  # Hydra's hydra/*.yaml and log, PIL, json...
-                if isinstance(file, (str, bytes, os.PathLike)) and set(mode) & set("wax+") and _under(file, out):
+            def open_(file, mode="r", *a, **k):  # Hydra's hydra/*.yaml and log, PIL, json...
+                if isinstance(file, (str, bytes, os.PathLike)) and set(mode) & set("wax+") and _under(file, where):
                     raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), os.fsdecode(file))
                 return real_builtin(file, mode, *a, **k)
 
-            monkeypatch.setattr(A.os, "open", open_)
-            monkeypatch.setattr(builtins, "open", builtin_open)
+            monkeypatch.setattr(A.os, "open", os_open)
+            monkeypatch.setattr(builtins, "open", open_)
         return out, os.strerror(errno.EACCES)
     raise AssertionError(fault)
 
@@ -463,8 +484,13 @@ def test_write_failure_is_one_line_and_keeps_the_earlier_result(app, fault, earl
         assert code == 1 and _one_error(lines, app) == f"{app}: error: cannot write {out}: {tmp_path / 'file'} is a file, not a folder"
         assert (tmp_path / "file").read_text() == ""
         return
-    out = tmp_path / app
+    out = tmp_path / "results" / app
     shutil.copytree(earlier / app, out)
+    if app != "reconstruct":  # distinct earlier contents: a file the failed run rewrote would show
+        for p in out.iterdir():
+            if p.is_file():
+                p.write_bytes(b"earlier " + p.read_bytes())
+
     def result():  # hydra/, the log and the new run's config.yaml (out_dir, stop_after) are not the result
         return {p: b for p, b in _tree(out) if not p.startswith("hydra") and not p.endswith(".log") and p != "config.yaml"}
 
@@ -475,7 +501,8 @@ def test_write_failure_is_one_line_and_keeps_the_earlier_result(app, fault, earl
     finally:
         out.chmod(0o755)
     assert code == 1 and _one_error(lines, app) == f"{app}: error: cannot write {path}: {cause}"
-    assert result() == before  # the earlier result as it was, no temporary left
+    assert result() == before  # the earlier result as it was
+    assert sorted(p.name for p in out.parent.iterdir()) == [app]  # no temporary left beside it
     if app == "reconstruct":
         assert _state(out / "checkpoint.pt")["step"] == 3
 
