@@ -105,8 +105,9 @@ def test_mismatched_model_and_config_errors(subjects, synthetic_model_dir, tmp_p
     with pytest.raises(ReconstructionError, match=r"it has 10 shape parameters, the model 12.*match model_options"):
         reconstruct(_cfg(subjects["body"], tmp_path / "b", "body", "body_model=smplx", f"model_dir={synthetic_model_dir}",
                          "model_options.num_betas=12"))
+    (tmp_path / "no_models").mkdir()  # (out_dir may not lie inside the input model_dir)
     with pytest.raises(ReconstructionError, match=r"cannot load the hand model: no MANO model file found; tried"):
-        reconstruct(_cfg(subjects["hand"], tmp_path / "c", "hand", "hand_model=mano", f"model_dir={tmp_path}"))
+        reconstruct(_cfg(subjects["hand"], tmp_path / "c", "hand", "hand_model=mano", f"model_dir={tmp_path / 'no_models'}"))
     with pytest.raises(ValueError, match=r"body_model must be one of \['anny', 'smplx'\], got 'mano'"):
         reconstruct(_cfg(subjects["body"], tmp_path / "d", "body", "body_model=mano"))
     with pytest.raises(ValueError, match=r"model_options.gender must be one of"):
