@@ -3,7 +3,7 @@ import os
 
 
 wildcard_constraints:
-    subject=r"(body|hand)_(eval|prior)_\d{3}",
+    subject=r"(body|hand)_(eval|val|prior)_\d{3}",
     kind=r"body|hand",
     method=r"havefun|template|static",
     shots=r"[1-8]",
@@ -14,9 +14,38 @@ wildcard_constraints:
 PAPER_SDS = {2: 0.05, 4: 0.01, 8: 0.01}
 
 
-def subjects(kind):
-    n = config["benchmark"][f"{kind}_subjects"]
-    return [f"{kind}_eval_{i:03d}" for i in range(n)]
+def split():
+    """The benchmark split the tables run on: ``eval`` (the reported tables) or ``val`` (every choice
+    of a default or a hyper-parameter; workflow/config.val.yaml). docs/DATA.md."""
+    return config.get("split", "eval")
+
+
+def subjects(kind, n=None):
+    """The first ``n`` subjects of ``kind`` of the config's split (default: benchmark.<kind>_subjects)."""
+    if n is None:
+        n = config["benchmark"][f"{kind}_subjects"]
+    n = min(int(n), config["benchmark"][f"{kind}_subjects"])
+    return [f"{kind}_{split()}_{i:03d}" for i in range(n)]
+
+
+GENERATION_KEYS = ("resolution", "supersample", "n_eval", "texture_resolution", "noise_level")
+
+
+def generation_settings(noise=True):
+    """The benchmark settings a subject is generated with (its rule's params): not the subject counts, so
+    that a config with more subjects (config.quality.yaml) reuses the subjects and runs it shares."""
+    b = config["benchmark"]
+    return {k: b[k] for k in GENERATION_KEYS if k in b and (noise or k != "noise_level")}
+
+
+def ablation_shots():
+    """Shots of the normal/depth and inputs ablations (the paper's: 4)."""
+    return int(config.get("ablation_shots", 4))
+
+
+def ablation_subjects(kind):
+    """Subjects of the ablation tables: the first ``ablation_subjects`` of the comparison's."""
+    return subjects(kind, config.get("ablation_subjects", 1))
 
 
 def subject_kind(subject):
@@ -27,25 +56,58 @@ def subject_index(subject):
     return int(subject.split("_")[-1])
 
 
+# Variant names: a base setting ("base" | "normal_depth" | "normal" | "depth" | "none"), then tokens
+# joined by "_": sds<λ> (λ_sds), lap<λ> (λ_lap), seed<N> (optim.seed), oracle (noise-free estimator
+# inputs: the subject generated at noise level 0). Tokens equal to a default are left out.
+BASE_SETTINGS = {
+    "base": [],
+    "normal_depth": [],
+    "normal": ["loss.depth=0"],
+    "depth": ["loss.normal=0"],
+    "none": ["loss.normal=0", "loss.depth=0"],
+}
+
+
+def variant_tokens(variant):
+    """(base-setting overrides, the other tokens) of a variant name."""
+    for base, ov in BASE_SETTINGS.items():
+        if variant == base or variant.startswith(base + "_"):
+            rest = variant[len(base) + 1:]
+            return list(ov), [t for t in rest.split("_") if t]
+    return [], [t for t in variant.split("_") if t]
+
+
 def variant_overrides(variant):
-    """Hydra overrides of a variant name: base | sds<λ> | lap<λ> | normal | depth | none | normal_depth, joined by _."""
-    if variant in ("base", "normal_depth"):
-        return []
-    if variant == "normal":
-        return ["loss.depth=0"]
-    if variant == "depth":
-        return ["loss.normal=0"]
-    if variant == "none":
-        return ["loss.normal=0", "loss.depth=0"]
-    out = []
-    for tok in variant.split("_"):
+    """Hydra overrides of a variant name (see BASE_SETTINGS above)."""
+    out, tokens = variant_tokens(variant)
+    for tok in tokens:
         if tok.startswith("sds"):
             out.append(f"loss.lambda_sds={float(tok[3:])}")
         elif tok.startswith("lap"):
             out.append(f"loss.lap={float(tok[3:])}")
+        elif tok.startswith("seed") and tok[4:].isdigit():
+            out.append(f"optim.seed={int(tok[4:])}")
+        elif tok == "oracle":
+            pass  # an input, not an override: the noise-free subject (benchmark_dir)
         else:
             raise ValueError(f"unknown variant token {tok!r} in {variant!r}")
     return out
+
+
+def variant_oracle(variant):
+    """Whether a variant reconstructs from the noise-free (oracle) estimator inputs."""
+    return "oracle" in variant_tokens(variant)[1]
+
+
+def benchmark_dir(wildcards):
+    """The subject folder a run reconstructs from: the benchmark's simulated estimator inputs at the
+    config's noise level, or for an ``oracle`` variant the same identity generated noise-free
+    (same photos and evaluation views, exact masks, normals, metric depth, pose and shape). Every
+    run is evaluated on results/benchmark/{subject}'s evaluation views, the exact truth at any
+    noise level."""
+    if variant_oracle(wildcards.variant):
+        return f"results/benchmark_oracle/{wildcards.subject}"
+    return f"results/benchmark/{wildcards.subject}"
 
 
 def model_overrides():
@@ -115,6 +177,8 @@ def reconstruct_overrides(wildcards):
     ]
     if uses_prior(wildcards):
         ov += [f"guidance={guidance_backend()}", f"guidance.checkpoint={prior_path(kind)}"]
+    if config.get("iterations"):
+        ov.append(f"optim.iterations={int(config['iterations'])}")
     ov += variant_overrides(wildcards.variant)
     ov += model_overrides()
     ov += list(config.get("reconstruct_overrides", []))
@@ -139,24 +203,56 @@ def metrics(subject, method, shots, variant="base"):
 # Variant names are canonical, so that one run serves every table that needs it: "base" is the
 # subject kind's defaults without guidance (hand: λ_lap = 1), "sds<λ>" adds the prior at λ_sds, and
 # tokens equal to a default are left out. havefun/tables.py ALIASES map them back to the paper's rows.
+def _runs(kinds_subjects, method, shots, variants):
+    return [(subj, method, shots, v) for subjs in kinds_subjects for subj in subjs for v in variants]
+
+
+def comparison_runs():
+    out = []
+    for k in ("body", "hand"):
+        for s in config["shots"]:
+            out += _runs([subjects(k)], "havefun", s, [sds_variant(PAPER_SDS[s]) if guidance_on() else "base"])
+        for b in config.get("baselines", []):
+            for s in config.get("baseline_shots", [4]):
+                out += _runs([subjects(k)], b, s, ["base"])
+    return out
+
+
+def seed_variant(seed, shots):
+    """The comparison's variant at ``shots`` (with guidance: its λ_sds) with ``optim.seed=seed``."""
+    base = sds_variant(PAPER_SDS[int(shots)]) if guidance_on() else "base"
+    if int(seed) == 0:
+        return base
+    return f"seed{int(seed)}" if base == "base" else f"{base}_seed{int(seed)}"
+
+
+def seed_runs():
+    """The seed table: HaveFun on the first ``seed_subjects`` subjects per kind at ``seed_shots``,
+    once per value of ``seeds`` (optim.seed; 0 is the comparison's run)."""
+    seeds = config.get("seeds", [0, 1, 2])
+    if len(seeds) < 2:
+        return []
+    n = config.get("seed_subjects", 1)
+    return [r for k in ("body", "hand") for s in config.get("seed_shots", [4])
+            for r in _runs([subjects(k, n)], "havefun", s, [seed_variant(x, s) for x in seeds])]
+
+
 TABLE_RUNS = {
-    # table -> list of (kind, method, shots, variant)
-    "comparison": lambda: [(k, "havefun", s, sds_variant(PAPER_SDS[s]) if guidance_on() else "base") for k in ("body", "hand") for s in config["shots"]]
-    + [(k, b, s, "base") for k in ("body", "hand") for b in config.get("baselines", []) for s in config.get("baseline_shots", [4])],
-    "ablation_sds": lambda: [("body", "havefun", 4, sds_variant(x)) for x in ("0", "0.01", "0.05", "1")],
-    "ablation_hand": lambda: [("hand", "havefun", 2, v) for v in ("base", "sds0.01", "sds0.05", "sds1", "sds0.05_lap0", "sds0.05_lap5")],
+    # table -> list of (subject, method, shots, variant)
+    "comparison": comparison_runs,
+    "ablation_sds": lambda: _runs([ablation_subjects("body")], "havefun", 4, [sds_variant(x) for x in ("0", "0.01", "0.05", "1")]),
+    "ablation_hand": lambda: _runs([ablation_subjects("hand")], "havefun", 2, ["base", "sds0.01", "sds0.05", "sds1", "sds0.05_lap0", "sds0.05_lap5"]),
     # the paper's default (normal + depth on) is the comparison's 4-shot run: "base"
-    "ablation_normal_depth": lambda: [("body", "havefun", 4, v) for v in ("base", "normal", "depth", "none")],
-    "sds_8shot": lambda: [("body", "havefun", 8, sds_variant(x)) for x in ("0", "0.01", "1")],
+    "ablation_normal_depth": lambda: _runs([ablation_subjects("body")], "havefun", ablation_shots(), ["base", "normal", "depth", "none"]),
+    # the default (simulated estimator inputs) against the noise-free "oracle inputs"
+    "ablation_inputs": lambda: _runs([ablation_subjects("body"), ablation_subjects("hand")], "havefun", ablation_shots(), ["base", "oracle"]),
+    "sds_8shot": lambda: _runs([ablation_subjects("body")], "havefun", 8, [sds_variant(x) for x in ("0", "0.01", "1")]),
+    "seeds": seed_runs,
 }
 
 
 def table_inputs(table):
-    out = []
-    for kind, method, shots, variant in TABLE_RUNS[table]():
-        for subj in subjects(kind):
-            out.append(metrics(subj, method, shots, variant))
-    return out
+    return [metrics(*run) for run in TABLE_RUNS[table]()]
 
 
 def enabled_tables():
@@ -167,7 +263,7 @@ def get_final_output():
     """The tables, and every artifact they stand on (so that deleting any stage's output re-runs
     that stage and what follows it: Snakemake does not regenerate a missing intermediate file
     whose dependants are up to date unless it is requested)."""
-    out = [f"results/tables/{t}.md" for t in enabled_tables()]
+    out = [f"results/tables/{t}{ext}" for t in enabled_tables() for ext in (".md", ".csv", ".subjects.csv", ".pairs.csv")]
     out += ["results/tables/stage_costs.md", "results/RESULTS.md"]
     runs = sorted({m for t in enabled_tables() for m in table_inputs(t)})
     for m in runs:
@@ -182,11 +278,11 @@ def get_final_output():
 
 def animate_targets():
     """The animation stage's outputs for the HaveFun avatars at ``animate_shots`` (default [4]; [] turns
-    the stage off) of every evaluation subject."""
+    the stage off) of the first ``animate_subjects`` subjects per kind (default 1)."""
     out = []
     for shots in config.get("animate_shots", [4]):
         for kind in ("body", "hand"):
-            for subj in subjects(kind):
+            for subj in subjects(kind, config.get("animate_subjects", 1)):
                 d = f"results/animate/{subj}/havefun/{shots}shot/base"
                 out += [f"{d}/contact_sheet.png", f"{d}/avatar.glb", f"{d}/avatar.html", f"{d}/animate.json"]
     return out

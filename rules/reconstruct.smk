@@ -3,7 +3,7 @@
 
 rule reconstruct:
     input:
-        subject="results/benchmark/{subject}",
+        subject=benchmark_dir,
         prior=prior_input,
     output:
         avatar="results/reconstruct/{subject}/{method}/{shots}shot/{variant}/avatar.pt",

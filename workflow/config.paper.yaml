@@ -13,10 +13,14 @@ benchmark:
   supersample: 2
   n_eval: 24
   texture_resolution: 1024
-  noise_level: 0.0
+  noise_level: 1.0         # simulated estimator inputs (docs/DATA.md); the oracle row: ablation_inputs
 shots: [2, 4, 8]
 baselines: [template, static]
 baseline_shots: [2, 4, 8]
+ablation_subjects: 100     # every subject (capped at the kind's count)
+seeds: [0, 1, 2]
+seed_subjects: 2
+seed_shots: [2, 4, 8]
 guidance:
   backend: own
 tables:
@@ -25,3 +29,5 @@ tables:
   ablation_hand: true
   ablation_normal_depth: true
   sds_8shot: true
+  ablation_inputs: true
+  seeds: true

@@ -6,6 +6,11 @@ required: [preset, benchmark, shots]
 properties:
   preset: {type: string, enum: [default, paper, test]}
   device: {type: string, pattern: "^(auto|cpu|cuda(:[0-9]+)?)$", default: auto}
+  split:
+    description: "the benchmark split the tables run on: eval (only the reported tables) | val (every choice of a default or a hyper-parameter; docs/DATA.md)"
+    type: string
+    enum: [eval, val]
+    default: eval
   benchmark:
     type: object
     additionalProperties: false
@@ -17,7 +22,7 @@ properties:
       supersample: {type: integer, minimum: 1, default: 2}
       n_eval: {type: integer, minimum: 1, default: 24}
       texture_resolution: {type: integer, minimum: 16, default: 1024}
-      noise_level: {type: number, minimum: 0, default: 0.0}
+      noise_level: {type: number, minimum: 0, default: 1.0, description: "simulated estimator noise (1: realistic estimators, docs/DATA.md; 0: exact inputs)"}
   shots:
     type: array
     minItems: 1
@@ -30,6 +35,37 @@ properties:
     type: array
     items: {type: integer, minimum: 1, maximum: 8}
     default: [2, 4, 8]
+  iterations:
+    description: "reconstruction iterations of every run (null: the preset's; the embedded default's choice is measured on val, docs/RESULTS.md)"
+    type: [integer, "null"]
+    minimum: 1
+    default: null
+  ablation_subjects:
+    description: subjects per kind of the ablation tables (the first N of the comparison's)
+    type: integer
+    minimum: 1
+    default: 1
+  ablation_shots:
+    description: shots of the normal/depth and the inputs ablations (the paper's 4)
+    type: integer
+    minimum: 1
+    maximum: 8
+    default: 4
+  seeds:
+    description: "optim.seed values of the seed table (fewer than 2: no seed table)"
+    type: array
+    items: {type: integer, minimum: 0}
+    default: [0, 1, 2]
+  seed_subjects:
+    description: subjects per kind of the seed table
+    type: integer
+    minimum: 1
+    default: 1
+  seed_shots:
+    description: shots of the seed table's runs
+    type: array
+    items: {type: integer, minimum: 1, maximum: 8}
+    default: [4]
   guidance:
     type: object
     additionalProperties: false
@@ -53,12 +89,19 @@ properties:
       ablation_hand: {type: boolean, default: false}
       ablation_normal_depth: {type: boolean, default: false}
       sds_8shot: {type: boolean, default: false}
+      ablation_inputs: {type: boolean, default: false}
+      seeds: {type: boolean, default: false}
     default: {}
   animate_shots:
     description: shots of the HaveFun avatars that the animation stage drives and exports ([] = off)
     type: array
     items: {type: integer, minimum: 1, maximum: 8}
     default: [4]
+  animate_subjects:
+    description: subjects per kind whose avatars the animation stage drives and exports
+    type: integer
+    minimum: 1
+    default: 1
   animate_overrides:
     description: extra Hydra overrides for the animation app (e.g. ["resolution=128"])
     type: array
