@@ -154,7 +154,7 @@ def main() -> None:
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("evaluate", ["run_dir"], example="run_dir=results/reconstruct/RUN")
+    require_arguments("evaluate", ["run_dir"], example="run_dir=results/reconstruct/RUN", config="evaluate")
     import hydra
     from omegaconf import OmegaConf
 

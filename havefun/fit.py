@@ -61,7 +61,7 @@ def main() -> None:
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("fit", ["preprocessed", "subject_dir"], example="preprocessed=OUT subject_dir=SUBJECT kind=body")
+    require_arguments("fit", ["preprocessed", "subject_dir"], example="preprocessed=OUT subject_dir=SUBJECT kind=body", config="fit")
     import hydra
     from omegaconf import OmegaConf
 

@@ -78,7 +78,7 @@ def main() -> None:
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("generate", ["kind", "out_dir"], example="kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000")
+    require_arguments("generate", ["kind", "out_dir"], example="kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000", config="generate")
     import hydra
     from omegaconf import OmegaConf
 

@@ -58,7 +58,7 @@ def main() -> None:
     from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("preprocess", ["photos", "out_dir"], example="photos=ALBUM out_dir=results/photos/me/preprocessed kind=body")
+    require_arguments("preprocess", ["photos", "out_dir"], example="photos=ALBUM out_dir=results/photos/me/preprocessed kind=body", config="preprocess")
     import hydra
     from omegaconf import OmegaConf
 

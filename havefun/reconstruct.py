@@ -577,7 +577,7 @@ def main() -> None:
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     # out_dir is Hydra's run folder: without it Hydra fails while resolving hydra.run.dir
-    require_arguments("reconstruct", ["out_dir", "data.subject_dir"], example="data.subject_dir=SUBJECT out_dir=results/run", run_dir="out_dir")
+    require_arguments("reconstruct", ["out_dir", "data.subject_dir"], example="data.subject_dir=SUBJECT out_dir=results/run", run_dir="out_dir", config="reconstruct")
     _hydra_main()()
 
 

@@ -273,6 +273,27 @@ def test_missing_mandatory_argument_is_one_line_before_hydra(app, given, missing
     assert list(tmp_path.iterdir()) == []  # no hydra/, no log, no folder named null
 
 
+@pytest.mark.parametrize("app, args, needle", [
+    ("reconstruct", ["data.subject_dir=S", "out_dir=OUT", "loss.lamda_sds=0.1"],
+     "reconstruct: error: Could not override 'loss.lamda_sds'. (Key 'lamda_sds' not in 'LossConfig')"),
+    ("reconstruct", ["data.subject_dir=S", "out_dir=OUT", "preset=nope"],
+     "reconstruct: error: In 'reconstruct': Could not find 'preset/nope' (available: default, paper, test)"),
+    ("evaluate", ["run_dir=R", "chunk=abc"],
+     "evaluate: error: Error merging override chunk=abc (Value 'abc' of type 'str' could not be converted to Integer)"),
+    ("animate", ["run_dir=R", "resolution=[1"], "animate: error: cannot parse the override 'resolution=[1': no viable alternative"),
+    ("generate", ["kind=hand", "out_dir=OUT", "idnex=3"], "generate: error: Could not override 'idnex'. (Key 'idnex' not in 'GenerateConfig')"),
+    ("preprocess", ["photos=P", "out_dir=OUT", "kindd=body"], "preprocess: error: Could not override 'kindd'."),
+    ("fit", ["preprocessed=P", "subject_dir=OUT", "kindd=body"], "fit: error: Could not override 'kindd'."),
+])
+def test_config_typos_are_one_line_before_any_work(app, args, needle, tmp_path, monkeypatch, capsys):
+    """A key not in the schema, a value of the wrong type, an unknown preset, a bad override: Hydra printed
+    them in 5 to 8 lines; now one line, before the output folder is made."""
+    monkeypatch.chdir(tmp_path)
+    code, lines = _app(app, *args, capsys=capsys)
+    assert code == 1 and _one_error(lines, app).startswith(needle)
+    assert list(tmp_path.iterdir()) == []
+
+
 # ------------------------------------------------------------------ the workflow
 def test_workflow_config_errors_are_one_line_at_dag_time(snakemake_tiny, tmp_path):
     """Typos inside the *_overrides lists fail `snakemake -n` (they used to pass it and fail in the job's

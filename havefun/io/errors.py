@@ -17,13 +17,14 @@ stderr, ``APP: error: MESSAGE``, and exit status 1, never a traceback:
 from __future__ import annotations
 
 import errno
+import itertools
 import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator, Sequence
 
-__all__ = ["OutputError", "describe", "diagnose", "one_line_errors", "require_arguments"]
+__all__ = ["OutputError", "check_overrides", "describe", "diagnose", "one_line_errors", "require_arguments"]
 
 
 class OutputError(OSError):
@@ -113,12 +114,50 @@ def one_line_errors(app: str, errors: Sequence[type] = ()) -> Iterator[None]:
         raise SystemExit(1) from None
 
 
+def _first_line(e: BaseException) -> str:
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return lines[0] if lines else type(e).__name__
+
+
+def check_overrides(app: str, config: str, overrides: Sequence[str]) -> None:
+    """Compose the Hydra config ``config`` (``configs/<config>.yaml``) with ``overrides`` and exit with
+    ``APP: error: ...`` in one line when that fails (a key that is not in the schema, a value of the
+    wrong type, a bad override syntax); Hydra itself prints such an error in 5 to 8 lines. Overrides
+    of Hydra's own settings (``hydra/...``, ``hydra....``) are left to Hydra."""
+    from hydra import compose, initialize_config_dir
+
+    configs = Path(__file__).resolve().parents[2] / "configs"
+    if not (configs / f"{config}.yaml").is_file():  # an install without the configs folder: Hydra will say
+        return
+    mine = [o for o in overrides if not o.lstrip("+~").startswith(("hydra/", "hydra."))]
+    try:
+        with initialize_config_dir(version_base="1.3", config_dir=str(configs)):
+            compose(config, overrides=mine)
+    except Exception as e:  # noqa: BLE001 - Hydra's ConfigCompositionException, OverrideParseException, omegaconf errors
+        msg = _first_line(e)
+        if getattr(e, "override", None):  # OverrideParseException: name the override it could not parse
+            msg = f"cannot parse the override {e.override!r}: {msg}"
+        lines = str(e).splitlines()
+        for i, ln in enumerate(lines):  # MissingConfigException: "Available options in 'preset':" + tab-indented names
+            if ln.startswith("Available options in"):
+                options = [o.strip() for o in itertools.takewhile(lambda o: o.startswith("\t"), lines[i + 1:])]
+                msg += f" (available: {', '.join(options)})"
+                break
+        if e.__cause__ is not None and _first_line(e.__cause__) not in msg:
+            msg += f" ({_first_line(e.__cause__)})"
+        print(f"{app}: error: {msg}", file=sys.stderr)
+        raise SystemExit(1) from None
+
+
 def require_arguments(app: str, keys: Sequence[str], argv: Sequence[str] | None = None, example: str = "",
-                      run_dir: str | None = None) -> dict:
+                      run_dir: str | None = None, config: str | None = None) -> dict:
     """Exit with ``APP: error: KEY is required ...`` when a mandatory ``key=value`` argument is missing
     from the command line (checked before Hydra resolves its run folder from it). ``--help``,
     ``--cfg``, ``--info`` and shell completion are left to Hydra. Returns ``{key: value}`` of the
     command line's ``key=value`` arguments.
+
+    ``config``: the app's Hydra config; the command line's overrides are composed with it first
+    (:func:`check_overrides`), unless it asks for a multirun (``-m``) or another config.
 
     ``run_dir``: the key Hydra makes its run folder of (``out_dir``): it is created here and a file
     written there, so that a file in the way, a read-only disk or a folder without write permission
@@ -140,6 +179,10 @@ def require_arguments(app: str, keys: Sequence[str], argv: Sequence[str] | None 
         print(f"{app}: error: {', '.join(missing)} {'is' if len(missing) == 1 else 'are'} required: pass "
               f"{' '.join(k + '=...' for k in missing)}{eg}", file=sys.stderr)
         raise SystemExit(1)
+    flags = [a for a in argv if a.startswith("-")]
+    if config is not None and not any(f.split("=")[0] in ("-m", "--multirun", "-cn", "--config-name", "-cp", "--config-path", "-cd",
+                                                          "--config-dir") for f in flags):
+        check_overrides(app, config, [a for a in argv if not a.startswith("-")])
     if run_dir is not None and given.get(run_dir) and "${" not in given[run_dir]:
         from havefun.io.atomic import ensure_dir
 
