@@ -203,9 +203,27 @@ def hash_encode_bwd_kernel(
         w5 = tx * uy * tz
         w6 = ux * ty * tz
         w7 = tx * ty * tz
-        if need_table_grad != 0:
-            for f in range(n_feat):
-                g = grad_out[n, l * n_feat + f]
+        s0 = zero
+        s1 = zero
+        s2 = zero
+        s3 = zero
+        s4 = zero
+        s5 = zero
+        s6 = zero
+        s7 = zero
+        for f in range(n_feat):
+            g = grad_out[n, l * n_feat + f]
+            if need_x_grad != 0:
+                # s_c = sum_f g_f * table[c, f]: the cotangent projected on each corner's features
+                s0 += g * table[l, idx[0], f]
+                s1 += g * table[l, idx[1], f]
+                s2 += g * table[l, idx[2], f]
+                s3 += g * table[l, idx[3], f]
+                s4 += g * table[l, idx[4], f]
+                s5 += g * table[l, idx[5], f]
+                s6 += g * table[l, idx[6], f]
+                s7 += g * table[l, idx[7], f]
+            if need_table_grad != 0:
                 wp.atomic_add(grad_table, l, idx[0], f, w0 * g)
                 wp.atomic_add(grad_table, l, idx[1], f, w1 * g)
                 wp.atomic_add(grad_table, l, idx[2], f, w2 * g)
@@ -215,25 +233,6 @@ def hash_encode_bwd_kernel(
                 wp.atomic_add(grad_table, l, idx[6], f, w6 * g)
                 wp.atomic_add(grad_table, l, idx[7], f, w7 * g)
         if need_x_grad != 0:
-            # s_c = sum_f g_f * table[c, f]: the cotangent projected on each corner's features
-            s0 = zero
-            s1 = zero
-            s2 = zero
-            s3 = zero
-            s4 = zero
-            s5 = zero
-            s6 = zero
-            s7 = zero
-            for f in range(n_feat):
-                g = grad_out[n, l * n_feat + f]
-                s0 += g * table[l, idx[0], f]
-                s1 += g * table[l, idx[1], f]
-                s2 += g * table[l, idx[2], f]
-                s3 += g * table[l, idx[3], f]
-                s4 += g * table[l, idx[4], f]
-                s5 += g * table[l, idx[5], f]
-                s6 += g * table[l, idx[6], f]
-                s7 += g * table[l, idx[7], f]
             # d/dt of the trilinear interpolation of the corner values s_c, times dt/dx = R
             dtx = uy * uz * (s1 - s0) + ty * uz * (s3 - s2) + uy * tz * (s5 - s4) + ty * tz * (s7 - s6)
             dty = ux * uz * (s2 - s0) + tx * uz * (s3 - s1) + ux * tz * (s6 - s4) + tx * tz * (s7 - s5)
