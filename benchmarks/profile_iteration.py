@@ -198,9 +198,9 @@ def iteration(cfg, s, step: int, iters: int) -> None:
             with section("loss: crops (rest)"):
                 for k, v in R._view_losses(oc, crops, cfg, perceptual).items():
                     terms["crop_" + k] = cfg.loss.crop_weight * v
-        if cfg.loss.lap > 0:
+        if cfg.loss.lap > 0 and avatar.dmtet is not None:
             terms["lap"] = cfg.loss.lap * laplacian_normal_loss(mesh.verts, mesh.faces)
-        if cfg.loss.sdf_reg > 0:
+        if cfg.loss.sdf_reg > 0 and avatar.dmtet is not None:
             w = cfg.loss.sdf_reg * max(0.0, 1.0 - step / iters)
             terms["sdf_reg"] = w * sdf_reg_loss(avatar.dmtet.sdf, avatar.dmtet.edges)
         with section("loss: sum + isfinite"):

@@ -87,6 +87,9 @@ class Avatar(nn.Module):
         verts, faces = model.template(shape)
         verts = verts.detach()
         self.register_buffer("template_verts", verts)
+        # the template's faces as the renderer takes them, made once: one tensor every iteration, so
+        # the per-tensor caches of the rasterizer (index range, antialias edge topology) hit
+        self.register_buffer("template_faces", model.faces.to(torch.int32).contiguous(), persistent=False)
         self.template = TemplateMesh(verts, faces)
         if self.method in ("havefun", "static"):
             grid = int(cfg.grid) if str(cfg.grid).isdigit() and cfg.grid_shape == "box" else cfg.grid
@@ -108,7 +111,7 @@ class Avatar(nn.Module):
         model = self.model
         expr_dirs = model.expr_dirs if model.num_expr > 0 else None
         if self.dmtet is None:
-            return DrivableMesh(self.template_verts, model.faces.to(torch.int32), model.skin_weights, expr_dirs)
+            return DrivableMesh(self.template_verts, self.template_faces, model.skin_weights, expr_dirs)
         mesh = require_nonempty(self.dmtet(), where=where)
         W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.template, model.skin_weights, expr_dirs)
         return DrivableMesh(mesh.verts, mesh.faces, W, E)
