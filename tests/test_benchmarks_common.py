@@ -21,7 +21,7 @@ if str(BENCH) not in sys.path:
 import _common  # noqa: E402
 from _common import median_ms, write_block, write_section_blocks  # noqa: E402
 
-SCRIPTS = ["raster", "dmtet", "hashgrid", "reconstruct", "guidance", "animate"]  # the order of the sections
+SCRIPTS = ["raster", "dmtet", "hashgrid", "reconstruct", "guidance", "animate", "raster_nvdiffrast", "profile_iteration"]  # the order of the sections
 
 DOC = """# Performance
 
@@ -163,11 +163,16 @@ def test_committed_performance_md_matches_the_scripts():
     text = PERF_MD.read_text()
     heads = [ln for ln in text.splitlines() if ln.startswith("## ")]
     mods = {name: _script(name) for name in SCRIPTS}
-    assert heads == [f"## {mods[n].TITLE} (`benchmarks/{n}.py`)" for n in SCRIPTS]
+
+    def head(n):  # a TITLE may already end with the script's path
+        t = mods[n].TITLE
+        return f"## {t}" if t.endswith(f"(`benchmarks/{n}.py`)") else f"## {t} (`benchmarks/{n}.py`)"
+
+    assert heads == [head(n) for n in SCRIPTS]
     blocks = _blocks(text)
     for n in SCRIPTS:
         assert blocks[f"{n}:intro"] == mods[n].INTRO
-        section = text.split(f"## {mods[n].TITLE} (`benchmarks/{n}.py`)")[1].split("\n## ")[0]
+        section = text.split(head(n))[1].split("\n## ")[0]
         keys = re.findall(r"<!-- (\S+):begin -->", section)
         assert keys[0] == f"{n}:intro" and set(keys) <= {f"{n}:intro", f"{n}:cpu", f"{n}:cuda"}, (n, keys)
         for dev in ("cpu", "cuda"):
