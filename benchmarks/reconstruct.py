@@ -44,14 +44,18 @@ INTRO = (
 
 
 E2E_TITLE = "End to end on the GPU: the paper's setting"
+E2E_SECTION = f"{E2E_TITLE} (`benchmarks/reconstruct.py --end-to-end`)"  # the second section this script writes
 E2E_INTRO = (
     "`benchmarks/reconstruct.py --end-to-end`: the paper preset (512², the paper's tet grid; body 8 shots, 17,000 "
     "iterations; hand 2 shots, 2,000 iterations) on one GPU, with SDS every step from a randomly initialised "
     "Zero123-XL-sized network (fp16; UNet2DConditionModel with SD 1.x's config and 8 input channels, the SD VAE, "
     "CLIP ViT-L/14: architecture only, for timing) or without guidance. *measured*: the whole run's wall time "
-    "(set-up and final artifacts included); *extrapolated*: set-up + iterations × the mean steady per-iteration time. "
-    "Kernel ms: the torch profiler's summed device time per iteration over the profiled iterations; "
-    "GPU busy = kernel / wall."
+    "(set-up and final artifacts included); *N of M iterations measured*: a run of the full schedule stopped by "
+    "`--deadline-s` (the N iterations' wall time is measured, the total adds (M − N) × the steady rate); "
+    "*extrapolated*: set-up + iterations × the mean steady per-iteration time. Kernel ms: the torch profiler's summed "
+    "device time per iteration over `--profile K` iterations right after the warm-up (not in the steady rate); "
+    "GPU busy = kernel / wall. The texture loss's perceptual term is whatever `havefun.losses.Perceptual` finds on "
+    "the machine (1 − SSIM where no LPIPS weights are there, as on the GPU machine unless they are carried there)."
 )
 
 _XL_CACHE: dict = {}
@@ -305,7 +309,7 @@ def main(argv=None) -> None:
         text = e2e_markdown(rows, None)
         print("\n" + text)
         if a.write:
-            section = f"{E2E_TITLE} (`benchmarks/reconstruct.py --end-to-end`)"
+            section = E2E_SECTION
             write_block("reconstruct_e2e:intro", E2E_INTRO, a.perf_file, section=section, first=True)
             write_block("reconstruct_e2e:cuda", f"### CUDA\n\n{text.strip()}", a.perf_file, section=section)
             print(f"wrote {a.perf_file}")
@@ -341,7 +345,7 @@ def main(argv=None) -> None:
         text = e2e_markdown(rows, dev)
         print("\n" + text)
         if a.write:
-            section = f"{E2E_TITLE} (`benchmarks/reconstruct.py --end-to-end`)"
+            section = E2E_SECTION
             write_block("reconstruct_e2e:intro", E2E_INTRO, a.perf_file, section=section, first=True)
             write_block(f"reconstruct_e2e:{dev.type}", f"### {dev.type.upper()}\n\n{text.strip()}", a.perf_file, section=section)
             print(f"wrote {a.perf_file}")

@@ -168,8 +168,12 @@ def test_committed_performance_md_matches_the_scripts():
         t = mods[n].TITLE
         return f"## {t}" if t.endswith(f"(`benchmarks/{n}.py`)") else f"## {t} (`benchmarks/{n}.py`)"
 
-    assert heads == [head(n) for n in SCRIPTS]
+    e2e = mods["reconstruct"]  # its second section, --end-to-end's, comes last
+    assert heads == [head(n) for n in SCRIPTS] + [f"## {e2e.E2E_SECTION}"]
     blocks = _blocks(text)
+    assert blocks["reconstruct_e2e:intro"] == e2e.E2E_INTRO
+    keys = re.findall(r"<!-- (\S+):begin -->", text.split(f"## {e2e.E2E_SECTION}")[1])
+    assert keys[0] == "reconstruct_e2e:intro" and set(keys) <= {"reconstruct_e2e:intro", "reconstruct_e2e:cuda"}, keys
     for n in SCRIPTS:
         assert blocks[f"{n}:intro"] == mods[n].INTRO
         section = text.split(head(n))[1].split("\n## ")[0]
