@@ -343,6 +343,10 @@ def ssim_per_image(
 # ----------------------------------------------------------------------------------------------
 
 
+# id(shared LPIPS model) -> (that model, its channels-last copy): see Perceptual._lpips_model
+_CHANNELS_LAST: dict = {}
+
+
 class Perceptual:
     """The perceptual term of the texture loss (Eq. 10): real LPIPS (VGG16 by default, as the paper;
     or AlexNet), or ``1 - SSIM`` when asked for or as a recorded fallback.
@@ -438,15 +442,31 @@ class Perceptual:
         _check_image(fn, "gt", gt, 3)
         _check_same(fn, "pred", pred, "gt", gt)
         if self.net is not None:
-            from havefun import lpips
-
-            model = lpips.load_lpips(self.net, pred.device)
+            model = self._lpips_model(pred.device)
             fy = self._target_features(model, gt)
             fx = model.feature_maps(self._nchw(pred), normalize=True)
             return model.distance(fx, fy).to(pred.dtype)
         return 1.0 - ssim_per_image(pred, gt, 1.0)
 
     _CACHE_SIZE = 8
+
+    def _lpips_model(self, device) -> torch.nn.Module:
+        """The LPIPS network the loss runs: a channels-last copy of :func:`havefun.lpips.load_lpips`'s
+        model, made once per model. The loss's images are permuted channel-last renders (channels-last
+        strides, kept by the area downsampling), so torch runs their convolutions channels-last; with
+        the shared model's NCHW weights every call would first re-lay each weight out (a 9.4 MB copy
+        per 512-channel layer, forward and backward: ~30 % of VGG16's time at 64² on the CPU). The
+        same numbers, bit for bit."""
+        from havefun import lpips
+
+        base = lpips.load_lpips(self.net, device)
+        hit = _CHANNELS_LAST.get(id(base))
+        if hit is None or hit[0] is not base:
+            import copy
+
+            hit = (base, copy.deepcopy(base).to(memory_format=torch.channels_last))
+            _CHANNELS_LAST[id(base)] = hit
+        return hit[1]
 
     def _target_features(self, model, gt: torch.Tensor) -> list[torch.Tensor]:
         """The targets' LPIPS features, computed once per target tensor: the training views do not
@@ -474,9 +494,7 @@ class Perceptual:
         _check_image(fn, "pred", pred, 3)
         _check_image(fn, "gt", gt, 3)
         _check_same(fn, "pred", pred, "gt", gt)
-        from havefun import lpips
-
-        model = lpips.load_lpips(self.net, pred.device)
+        model = self._lpips_model(pred.device)
         fy = [f[idx.to(f.device)] for f in self._target_features(model, gt)]  # the targets' features once, all images
         fx = model.feature_maps(self._nchw(pred[idx.to(pred.device)]), normalize=True)
         return model.distance(fx, fy).to(pred.dtype).mean()

@@ -408,6 +408,36 @@ def test_lpips_at_reduced_resolution_and_images_in_turn():
         Perceptual("ssim", images=-1)
 
 
+@pytest.mark.skipif(not _have_lpips["vgg"], reason=lpips_mod.lpips_status("vgg")[1])
+def test_lpips_loss_runs_a_channels_last_copy_with_the_same_numbers():
+    """The loss runs a channels-last copy of the shared LPIPS model (its images are permuted
+    channel-last renders: with NCHW weights every convolution would re-lay its weight out first);
+    values and gradients bit for bit those of the shared model on the same inputs at the default
+    preset's 64² (at tiny sizes, where a 1x1 map is both layouts, torch may pick other kernels:
+    float rounding)."""
+    p = Perceptual("lpips_vgg", resolution=64, fallback=False)
+    model = p._lpips_model(torch.device("cpu"))
+    base = lpips_mod.load_lpips("vgg")
+    assert model is not base and model is p._lpips_model(torch.device("cpu"))
+    assert model.features[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert base.features[0].weight.is_contiguous()  # the shared model (evaluation's) is untouched
+    g = _gen(3)
+    gt = torch.rand(1, 128, 128, 3, generator=g)
+    pred = (gt + 0.1 * torch.randn(gt.shape, generator=g)).clamp(0, 1)
+    out = []
+    for m in (model, base):
+        x = pred.clone().requires_grad_()
+        fy = m.feature_maps(p._nchw(gt), normalize=True)
+        d = m.distance(m.feature_maps(p._nchw(x), normalize=True), fy)
+        d.sum().backward()
+        out.append((d.detach(), x.grad))
+    assert torch.equal(out[0][0], out[1][0]) and torch.equal(out[0][1], out[1][1])
+    assert torch.equal(p.per_image(pred, gt), out[1][0])
+    small = Perceptual("lpips_vgg", fallback=False)
+    a, b = pred[:, :32, :32].contiguous(), gt[:, :32, :32].contiguous()
+    torch.testing.assert_close(small.per_image(a, b), lpips_mod.lpips_distance(a, b, "vgg"), rtol=1e-5, atol=1e-7)
+
+
 def test_perceptual_from_config():
     from havefun.config import LossConfig
 
