@@ -168,10 +168,7 @@ def setup(cfg):
     torch.manual_seed(cfg.optim.seed)
     avatar = Avatar(model, shape, R._avatar_config(cfg)).to(device)
     perceptual = Perceptual.from_config(cfg.loss)
-    groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr},
-              {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp}]
-    if avatar.geometry_parameters():
-        groups.append({"params": avatar.geometry_parameters(), "lr": cfg.optim.lr_geometry})
+    groups = R.optimizer_groups(cfg, avatar)
     opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))  # as havefun.reconstruct
     return dict(avatar=avatar, tgt=tgt, crops=crops, perceptual=perceptual, opt=opt)
 

@@ -53,6 +53,9 @@ class AvatarConfig:
     grid_shape: str = "box"  # cube (the paper's) | box (cells along the longest side, fewer elsewhere)
     margin: float = 0.1  # grid margin around the template box (fraction of its size)
     max_disp_cells: float = 0.25
+    # a learned translation of the whole canonical surface (havefun/static; 3 parameters): corrects
+    # a misplaced template (a fitted shape that moves the Anny hand ~1-2 cm against its root)
+    offset: bool = False
     texture: TextureConfig = field(default_factory=TextureConfig)
 
     def __post_init__(self) -> None:
@@ -100,11 +103,14 @@ class Avatar(nn.Module):
             ext = verts.max(0).values - verts.min(0).values
             lo, hi = verts.min(0).values - cfg.margin * ext, verts.max(0).values + cfg.margin * ext
         self.texture = TextureField(lo.tolist(), hi.tolist(), **asdict(cfg.texture)).to(model.device)
+        # canonical translation of the surface (AvatarConfig.offset); the skinning is transferred
+        # before it, from the template the surface was initialised on
+        self.offset = nn.Parameter(torch.zeros(3, device=model.device)) if cfg.offset and self.dmtet is not None else None
         self._transform_cache: dict = {}  # see _view_transforms
 
     # ------------------------------------------------------------------ geometry
     def geometry_parameters(self) -> list[nn.Parameter]:
-        return [] if self.dmtet is None else [self.dmtet.sdf, self.dmtet.deform]
+        return [] if self.dmtet is None else [self.dmtet.sdf, self.dmtet.deform] + ([self.offset] if self.offset is not None else [])
 
     def extract(self, where: str = "Avatar.extract()") -> DrivableMesh:
         """The current canonical mesh and its skinning (Eq. 6–7). Raises EmptySurfaceError."""
@@ -114,7 +120,8 @@ class Avatar(nn.Module):
             return DrivableMesh(self.template_verts, self.template_faces, model.skin_weights, expr_dirs)
         mesh = require_nonempty(self.dmtet(), where=where)
         W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.template, model.skin_weights, expr_dirs)
-        return DrivableMesh(mesh.verts, mesh.faces, W, E)
+        verts = mesh.verts if self.offset is None else mesh.verts + self.offset
+        return DrivableMesh(verts, mesh.faces, W, E)
 
     def pose_vertices(self, mesh: DrivableMesh, pose: torch.Tensor, expression: Optional[torch.Tensor] = None, transl: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Posed vertices ``[B, Vm, 3]`` of ``mesh`` for ``pose [B, J, 3]`` (Eq. 8)."""

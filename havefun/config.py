@@ -93,6 +93,12 @@ class ModelConfig:
     grid_shape: str = "box"  # cube (the paper's) | box (cells along the longest side, fewer elsewhere)
     margin: float = 0.1
     max_disp_cells: float = 0.25
+    # the SDF may move at most this many grid cells from the template's (projected after every
+    # step; 0 = unbounded): grid vertices further from the template keep their sign, so no
+    # bubble or floater forms there (docs/GEOMETRY.md, "Learning rates, canonical offset, SDF band")
+    sdf_band_cells: float = 0.0
+    # learn a translation of the whole canonical surface (AvatarConfig.offset; optim.lr_offset)
+    offset: bool = False
     texture: TextureConfig = field(default_factory=TextureConfig)
 
 
@@ -112,7 +118,16 @@ class LossConfig:
     mask: float = 2.0  # MSE
     lap: float = 0.0  # λ_lap, Laplacian normal loss (Eq. 11; hand: 1)
     sdf_reg: float = 0.01  # DMTet sign-flip regulariser (decays linearly to 0 over the run)
+    sdf_residual: float = 0.0  # mean squared SDF residual over the template's SDF, in grid cells
+    # × this on the grid vertices whose nearest template triangle no training view sees (the
+    # surface stays at the template where no photo constrains it)
+    sdf_unseen_weight: float = 1.0
     lambda_sds: Optional[float] = None  # λ_sds (Eq. 12); None = the paper's per-shot default
+    # texture smoothness: mean |C(p) - C(p + δ)| over tex_smooth_points random surface points, δ ~ N(0, σ²)
+    # with σ = tex_smooth_radius grid cells (colour where no pixel looks follows its surroundings)
+    tex_smooth: float = 0.0
+    tex_smooth_radius: float = 0.5
+    tex_smooth_points: int = 8192
     crops: bool = True  # extra head and hand renders for the body (paper: 256²)
     crop_resolution: int = 256
     crop_weight: float = 1.0
@@ -126,9 +141,14 @@ class LossConfig:
 @dataclass
 class OptimConfig:
     iterations: int = 600
-    lr: float = 0.05  # the paper's learning rate (hash-grid table and the displacement/SDF)
+    lr: float = 0.05  # the paper's learning rate (of the hash-grid table here)
     lr_mlp: float = 0.005
-    lr_geometry: float = 0.002
+    # the SDF's Adam step in grid cells per iteration (its rate is lr_sdf × cell size, so hand and
+    # body grids move alike). 0.05 on val: the old world-unit 0.002 was 0.05 cells for the body but
+    # 0.44 for the hand, whose surface split into ~70 closed fragments (docs/GEOMETRY.md, RESULTS.md)
+    lr_sdf: float = 0.05
+    lr_deform: float = 0.002  # the displacement's (pre-tanh) rate
+    lr_offset: float = 0.05  # model.offset's Adam step, in grid cells per iteration
     milestones: list[int] = field(default_factory=list)  # lr × gamma at these steps (paper body: 7500, 15000)
     gamma: float = 0.1
     checkpoint_every: int = 100
@@ -193,10 +213,10 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"optim.iterations must be >= 1, got {cfg.optim.iterations}")
     if cfg.optim.checkpoint_every < 1:
         problems.append(f"optim.checkpoint_every must be >= 1, got {cfg.optim.checkpoint_every}")
-    for name in ("lr", "lr_mlp", "lr_geometry"):
+    for name in ("lr", "lr_mlp", "lr_sdf", "lr_deform", "lr_offset"):
         if getattr(cfg.optim, name) <= 0:
             problems.append(f"optim.{name} must be > 0, got {getattr(cfg.optim, name)}")
-    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "crop_weight"):
+    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "crop_weight"):
         if getattr(cfg.loss, name) < 0:
             problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
@@ -209,6 +229,8 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     if cfg.loss.rgb_region not in ("image", "subject"):
         problems.append(f"loss.rgb_region must be 'image' or 'subject', got {cfg.loss.rgb_region!r}")
     # cfg.guidance (GuidanceConfig) validates itself when the config is instantiated
+    if cfg.model.sdf_band_cells < 0:
+        problems.append(f"model.sdf_band_cells must be >= 0 (0 = unbounded), got {cfg.model.sdf_band_cells}")
     if cfg.model.grid_shape not in ("cube", "box"):
         problems.append(f"model.grid_shape must be cube or box, got {cfg.model.grid_shape!r}")
     if str(cfg.resume).strip().lower() not in ("auto", "strict", "never", "true", "false", "yes", "no"):

@@ -41,7 +41,7 @@ import torch.nn.functional as F
 from havefun.config import ReconstructConfig, register_configs, validate_reconstruct
 
 __all__ = ["reconstruct", "ReconstructionError", "main", "resolve_device", "prepare_views", "crop_views", "load_parametric_model",
-           "check_subject_model", "run_fingerprint", "NOT_HASHED", "RESUME_MODES"]
+           "check_subject_model", "optimizer_groups", "run_fingerprint", "NOT_HASHED", "RESUME_MODES"]
 
 #: config keys that do not change what a run computes: left out of the checkpoint's config hash
 #: (``data.subject_dir`` and ``guidance.checkpoint`` are hashed by content instead of by path)
@@ -322,16 +322,16 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     torch.manual_seed(cfg.optim.seed)
     avatar = Avatar(model, shape, _avatar_config(cfg)).to(device)
     perceptual = Perceptual.from_config(cfg.loss)
-    groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr, "name": "table"},
-              {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp, "name": "mlp"}]
-    if avatar.geometry_parameters():
-        groups.append({"params": avatar.geometry_parameters(), "lr": cfg.optim.lr_geometry, "name": "geometry"})
+    groups = optimizer_groups(cfg, avatar)
     # fused: one kernel per parameter instead of ~8 passes over the hash table (2M entries at the
     # default preset): the step 23 -> 3.5 ms on the CPU, the same update to float rounding
     opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.optim.milestones), gamma=cfg.optim.gamma)
     gen = torch.Generator(device="cpu").manual_seed(cfg.optim.seed)
     guidance = _make_guidance(cfg, tgt, device)
+    sdf_weights = None
+    if cfg.loss.sdf_residual > 0 and avatar.dmtet is not None and cfg.loss.sdf_unseen_weight != 1.0:
+        sdf_weights = _sdf_prior_weights(avatar, model, tgt, shape[None], cfg.loss.sdf_unseen_weight)
 
     ckpt_path = run_dir / "checkpoint.pt"
     log_rows: list[dict] = []
@@ -406,6 +406,11 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         if cfg.loss.sdf_reg > 0 and avatar.dmtet is not None:
             w = cfg.loss.sdf_reg * max(0.0, 1.0 - step / iters)
             terms["sdf_reg"] = w * sdf_reg_loss(avatar.dmtet.sdf, avatar.dmtet.edges)
+        if cfg.loss.sdf_residual > 0 and avatar.dmtet is not None:
+            r2 = avatar.dmtet.sdf_residual_cells().square()
+            terms["sdf_residual"] = cfg.loss.sdf_residual * (r2 if sdf_weights is None else sdf_weights * r2).mean()
+        if cfg.loss.tex_smooth > 0:
+            terms["tex_smooth"] = cfg.loss.tex_smooth * _texture_smoothness(avatar, mesh, cfg.loss, gen)
         if guidance is not None and cfg.guidance.active_at(step):
             terms["sds"] = guidance.step(avatar, mesh, tgt, step, iters, gen)
         total = sum(terms.values())
@@ -425,6 +430,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         opt.zero_grad(set_to_none=True)
         total.backward()
         opt.step()
+        if cfg.model.sdf_band_cells > 0 and avatar.dmtet is not None:
+            avatar.dmtet.clamp_sdf_(cfg.model.sdf_band_cells)
         sched.step()
         if step % cfg.optim.log_every == 0 or step == iters - 1:
             row = {"step": step, "total": float(total.detach()), **{k: float(v.detach()) for k, v in terms.items()}, "verts": mesh.verts.shape[0]}
@@ -464,6 +471,45 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     return run_dir
 
 
+def _texture_smoothness(avatar, mesh, lw, gen: torch.Generator) -> torch.Tensor:
+    """Mean ``|C(p) - C(p + δ)|`` over ``lw.tex_smooth_points`` area-uniform random points ``p`` of the
+    canonical surface, ``δ ~ N(0, σ²)`` with ``σ = lw.tex_smooth_radius`` grid cells (the template's box
+    / 48 for ``method=template``). Gradients reach the texture field only (points detached)."""
+    with torch.no_grad():
+        v, f = mesh.verts.detach(), mesh.faces.long()
+        tri = v[f]
+        area = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=-1).norm(dim=-1)
+        n = int(lw.tex_smooth_points)
+        face = torch.multinomial(area.cpu() + 1e-20, n, replacement=True, generator=gen).to(v.device)
+        uv = torch.rand(n, 2, generator=gen).to(v.device)
+        flip = uv.sum(1, keepdim=True) > 1
+        uv = torch.where(flip, 1 - uv, uv)
+        t = tri[face]
+        p = t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+        cell = avatar.dmtet.cell_size if avatar.dmtet is not None else float((v.max(0).values - v.min(0).values).max()) / 48
+        q = p + torch.randn(n, 3, generator=gen).to(v.device) * (lw.tex_smooth_radius * cell)
+    return (avatar.texture(p) - avatar.texture(q)).abs().mean()
+
+
+@torch.no_grad()
+def _sdf_prior_weights(avatar, model, tgt: dict, shape: torch.Tensor, unseen_weight: float) -> torch.Tensor:
+    """Per grid vertex ``[Nv]``: 1 where the nearest template triangle is seen by a training view
+    (front-most at some pixel of the posed template in that view's camera), ``unseen_weight``
+    elsewhere: the weight of the SDF residual prior (``loss.sdf_unseen_weight``)."""
+    from havefun.geometry import closest_faces
+    from havefun.render import rasterize
+
+    cams = tgt["cameras"]
+    posed = model(tgt["pose"], shape=shape, expression=tgt["expression"] if model.num_expr else None, transl=tgt["transl"]).vertices
+    faces = model.faces.to(device=posed.device, dtype=torch.int32).contiguous()
+    rast = rasterize(cams.project(posed).contiguous(), faces, cams.resolution)
+    seen = torch.zeros(faces.shape[0] + 1, dtype=torch.bool, device=posed.device)
+    seen[rast[..., 3].reshape(-1).round().long()] = True
+    face_idx, _ = closest_faces(avatar.dmtet.grid_verts, avatar.template)
+    seen_v = seen[1:][face_idx.long()]
+    return torch.where(seen_v, torch.ones_like(avatar.dmtet.sdf_init), torch.full_like(avatar.dmtet.sdf_init, float(unseen_weight)))
+
+
 @torch.no_grad()
 def _mesh_stats(avatar, mesh, tgt: dict) -> dict:
     """``meta.json["mesh"]``: size and topology of the extracted avatar (components, boundary and
@@ -479,6 +525,22 @@ def _mesh_stats(avatar, mesh, tgt: dict) -> dict:
         cams = cams.resize(512, 512)
     stats["unseen_share"] = unseen_surface_share(posed, mesh.faces, cams, canonical_vx3=mesh.verts)
     return stats
+
+
+def optimizer_groups(cfg: ReconstructConfig, avatar) -> list[dict]:
+    """Adam's parameter groups: the hash table (``optim.lr``), the MLP (``lr_mlp``), the SDF
+    (``lr_sdf`` grid cells per step: the rate is ``lr_sdf × cell size`` in world units, so hand and
+    body grids move alike), the displacement (``lr_deform``, pre-tanh) and the canonical offset
+    (``lr_offset`` cells per step) where the avatar has them."""
+    groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr, "name": "table"},
+              {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp, "name": "mlp"}]
+    if avatar.dmtet is not None:
+        h = avatar.dmtet.cell_size
+        groups.append({"params": [avatar.dmtet.sdf], "lr": cfg.optim.lr_sdf * h, "name": "sdf"})
+        groups.append({"params": [avatar.dmtet.deform], "lr": cfg.optim.lr_deform, "name": "deform"})
+        if avatar.offset is not None:
+            groups.append({"params": [avatar.offset], "lr": cfg.optim.lr_offset * h, "name": "offset"})
+    return groups
 
 
 def load_parametric_model(cfg: ReconstructConfig, device):
@@ -517,7 +579,8 @@ def _avatar_config(cfg: ReconstructConfig):
     from havefun.avatar import AvatarConfig
 
     m = cfg.model
-    return AvatarConfig(method=cfg.method, grid=str(m.grid), grid_shape=m.grid_shape, margin=m.margin, max_disp_cells=m.max_disp_cells, texture=m.texture)
+    return AvatarConfig(method=cfg.method, grid=str(m.grid), grid_shape=m.grid_shape, margin=m.margin, max_disp_cells=m.max_disp_cells,
+                        offset=m.offset, texture=m.texture)
 
 
 def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):

@@ -88,6 +88,21 @@ def test_lpips_perceptual_kind_recorded(hand_subject, tmp_path):
         validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", "loss.perceptual_images=-1"))
 
 
+def test_sdf_residual_band_and_unseen_prior(hand_subject, tmp_path):
+    """The SDF stays within the band of the template's, the residual prior is logged, and the
+    unseen-vertex weights are 1 where a training view sees the nearest template triangle."""
+    import torch
+
+    from havefun.avatar import Avatar
+
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=6", "optim.log_every=1", "model.sdf_band_cells=0.5",
+                           "loss.sdf_residual=1.0", "loss.sdf_unseen_weight=10", "optim.lr_sdf=0.5"))
+    avatar = Avatar.load(run / "avatar.pt")
+    r = avatar.dmtet.sdf_residual_cells().detach()
+    assert float(r.abs().max()) <= 0.5 + 1e-4 and float(r.abs().max()) > 0
+    assert "sdf_residual" in (run / "losses.csv").read_text().splitlines()[0]
+
+
 def test_losses_decrease(hand_subject, tmp_path):
     run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=25", "optim.log_every=1"))
     import csv
@@ -255,3 +270,23 @@ def test_sds_guidance_in_the_loop_and_resume(hand_subject, tiny_prior, tmp_path)
     assert all(float(r["sds"]) == 0.0 for r in csv.DictReader(open(z / "losses.csv")))
     with pytest.raises((ValueError, FileNotFoundError)):
         reconstruct(_cfg(hand_subject, tmp_path / "m", "guidance=own", f"guidance.checkpoint={tmp_path / 'nope.pt'}"))
+
+
+def test_canonical_offset_is_learned_saved_and_applied(hand_subject, tmp_path):
+    """model.offset: a learned translation of the whole canonical surface, saved with the avatar and
+    applied by extract() after the skinning transfer (the template's weights, not shifted ones)."""
+    import torch
+
+    from havefun.avatar import Avatar
+
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "model.offset=true", "optim.lr_offset=0.5"))
+    avatar = Avatar.load(run / "avatar.pt")
+    assert avatar.offset is not None and float(avatar.offset.detach().abs().max()) > 0
+    with torch.no_grad():
+        moved = avatar.extract()
+        off = avatar.offset.detach().clone()
+        avatar.offset.zero_()
+        still = avatar.extract()
+    torch.testing.assert_close(moved.verts, still.verts + off)
+    torch.testing.assert_close(moved.weights, still.weights)
+    assert Avatar.load(reconstruct(_cfg(hand_subject, tmp_path / "plain")) / "avatar.pt").offset is None  # off by default: older avatars load

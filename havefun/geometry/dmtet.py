@@ -173,6 +173,9 @@ class DMTet(torch.nn.Module):
         self.register_buffer("tet_edges", grid.tet_edges.to(torch.int32), persistent=False)
         self.sdf = torch.nn.Parameter(torch.zeros(grid.num_verts, device=grid.device))
         self.deform = torch.nn.Parameter(torch.zeros(grid.num_verts, 3, device=grid.device))
+        # the SDF it was initialised with (the template's): the prior the residual is measured
+        # from; not saved (rebuilt by init_sdf_from_mesh when an avatar is rebuilt)
+        self.register_buffer("sdf_init", torch.zeros(grid.num_verts, device=grid.device), persistent=False)
 
     @classmethod
     def from_mesh(
@@ -225,7 +228,23 @@ class DMTet(torch.nn.Module):
 
         sdf = mesh_sdf(self.grid_verts, verts_vx3.to(self.grid_verts.device), faces_fx3.to(self.grid_verts.device), sign=sign)
         self.sdf.copy_(sdf * scale)
+        self.sdf_init.copy_(sdf * scale)
         self.deform.zero_()
+
+    def sdf_residual_cells(self) -> torch.Tensor:
+        """float ``[Nv]``: ``(sdf - sdf_init) / cell_size``, how far (in grid cells) the SDF has
+        moved from the one it was initialised with (differentiable w.r.t. ``sdf``)."""
+        return (self.sdf - self.sdf_init) / self.cell_size
+
+    @torch.no_grad()
+    def clamp_sdf_(self, band_cells: float) -> None:
+        """Project ``sdf`` into ``sdf_init ± band_cells · cell_size`` (in place). A grid vertex
+        further than ``band_cells`` from the initial surface then keeps its sign: no bubble or
+        floater can form there, and the surface stays within about that band of the template."""
+        if band_cells <= 0:
+            raise ValueError(f"DMTet.clamp_sdf_(): band_cells must be > 0, got {band_cells!r}")
+        b = float(band_cells) * self.cell_size
+        self.sdf.copy_(torch.minimum(torch.maximum(self.sdf, self.sdf_init - b), self.sdf_init + b))
 
     @property
     def grid(self) -> TetGrid:

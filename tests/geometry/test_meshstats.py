@@ -1,4 +1,4 @@
-"""Mesh topology statistics (havefun.geometry.meshstats)."""
+"""Mesh topology statistics (havefun.geometry.meshstats) and the SDF residual / band of DMTet."""
 
 import numpy as np
 import pytest
@@ -61,3 +61,23 @@ def test_template_extraction_is_one_watertight_component():
     m = require_nonempty(dm())
     t = mesh_topology(m.verts, m.faces)
     assert t["components"] == 1 and t["watertight"] and t["genus"] == 0
+
+
+def test_sdf_residual_and_band():
+    verts, faces = capsule_mesh()
+    dm = DMTet.from_mesh(verts, faces, grid="16")
+    torch.testing.assert_close(dm.sdf_init, dm.sdf.detach())
+    assert float(dm.sdf_residual_cells().detach().abs().max()) == 0.0
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        dm.sdf.add_(torch.randn(dm.sdf.shape, generator=gen) * 3 * dm.cell_size)
+    r = dm.sdf_residual_cells()
+    assert r.requires_grad and float(r.abs().max()) > 2
+    dm.clamp_sdf_(1.5)
+    r = dm.sdf_residual_cells().detach()
+    assert float(r.abs().max()) <= 1.5 + 1e-4
+    # vertices further than the band from the initial surface kept their sign
+    far = dm.sdf_init.abs() > 1.5 * dm.cell_size + 1e-6
+    assert bool((torch.sign(dm.sdf.detach()[far]) == torch.sign(dm.sdf_init[far])).all())
+    with pytest.raises(ValueError, match="band_cells must be > 0"):
+        dm.clamp_sdf_(0)
