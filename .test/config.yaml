@@ -2,6 +2,7 @@
 # standard deviation and paired intervals), one body; estimator noise on; the inputs ablation (oracle
 # inputs) and the seed table on one subject per kind.
 preset: test
+iterations: null           # the test preset's
 device: cpu
 benchmark:
   body_subjects: 1

@@ -5,6 +5,7 @@
 # 20 FS-Anny-Body and 100 FS-Anny-Hand identities at 512², the paper's schedules (body 17,000
 # iterations, hand 2,000), the own view-conditioned prior for the SDS ablations, every table.
 preset: paper
+iterations: null           # the paper preset's schedules
 device: cuda
 benchmark:
   body_subjects: 20

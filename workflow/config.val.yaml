@@ -1,7 +1,7 @@
 # Tuning: the comparison, the ablations and the seed table on the **val** split (docs/DATA.md), whose
 # identities are disjoint from the eval subjects of the reported tables and from the prior split.
 # Every choice of a default or a hyper-parameter is made on these tables, never on the eval ones
-# (64 reconstructions: about 40 minutes on 2 cores of the Intel Xeon development machine):
+# (64 reconstructions: about 25 minutes on 2 cores of the Intel Xeon development machine):
 #   snakemake --cores 2 --configfile workflow/config.val.yaml
 #   ... --config 'reconstruct_overrides=["optim.iterations=100"]'      a candidate default, same subjects
 # Results land beside the eval runs (subject names carry the split: body_val_000 ...), tables in

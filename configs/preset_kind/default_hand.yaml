@@ -1,6 +1,7 @@
 # @package _global_
-# 200 iterations: about a minute a subject on 2 CPU cores (body ~60 s, hand ~40 s of CPU time). Chosen for
-# the time budget; on the default subjects 300 iterations were no better (4-shot PSNR body 25.98 vs 25.57 dB,
-# hand 26.07 vs 25.76 dB at 200 vs 300), i.e. longer runs mostly fit the few views harder.
+# 200 iterations: ~100 s of CPU for the 4-shot body, ~65 s for the hand with the LPIPS-VGG perceptual loss. The
+# workflow's embedded default runs 100 (workflow/config.yaml `iterations`): on val subjects with the simulated
+# estimator inputs, 100 iterations beat 200 (docs/RESULTS.md, "Defaults re-checked on val"): longer runs fit
+# the few noisy views harder. (An earlier check on eval subjects with exact inputs found 300 no better than 200.)
 optim:
   iterations: 200
