@@ -313,6 +313,16 @@ def _noisy_params(pose, transl, rng, noise: NoiseConfig, size_m: float):
     return torch.from_numpy(p).float(), torch.from_numpy(t).float()
 
 
+@torch.no_grad()
+def _root_offset(model, shape_true: torch.Tensor, shape_est: torch.Tensor) -> torch.Tensor:
+    """float ``[3]``: the true rest root joint minus the estimated shape's (a translation that
+    puts the estimated-shape model's root where the subject's is, in any pose; zeros if equal)."""
+    if torch.equal(shape_true.float(), shape_est.float()):
+        return torch.zeros(3)
+    j = model.rest_joints(torch.stack([shape_true.float(), shape_est.float()]).to(model.device))[:, 0].cpu()
+    return (j[0] - j[1]).float()
+
+
 def _noisy_shape(shape, rng, noise: NoiseConfig, shape_scale: float = 1.0, shape_range=(0.0, 1.0)) -> torch.Tensor:
     """The subject's shape as a fitter would report it: one error for the whole subject (a fit
     estimates one shape from all the images), clipped to the model's range."""
@@ -379,6 +389,14 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
     # photos of a subject are the same at every noise level
     ident = make_identity(model, kind, seed, cfg.texture_resolution)
     size_m = 1.0 if kind == "body" else 0.1
+    # the shared shape as a fitter would report it (noisy when noise is on; its own random stream)
+    shape_est = _noisy_shape(ident.shape, np.random.default_rng([seed, 0x5A9E]), cfg.noise,
+                             getattr(model, "shape_scale", 1.0), getattr(model, "shape_range", (0.0, 1.0))).numpy()
+    # A fitter places the model where the image shows the subject: with another shape the model's
+    # rest geometry sits elsewhere (the hand's wrist moves ~1.5 cm with Anny's body phenotypes), so
+    # the fitted translation puts the estimated shape's root joint on the true one before its own
+    # error is added; the evaluation poses the avatar root-aligned alike (noise-free). 0 without noise.
+    root_offset = _root_offset(model, ident.shape, torch.from_numpy(shape_est))
     train_frames, truths = [], []
     for i in range(cfg.n_train):
         if kind == "body":
@@ -394,7 +412,7 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
         maps = render_truth(model, ident, pose, expr if expr.numel() else None, cams, cfg)
         est = _simulate_estimates(maps, 0, radius, rng_noise, cfg.noise)
         transl = torch.zeros(3)
-        n_pose, n_transl = _noisy_params(pose, transl, rng_noise, cfg.noise, size_m)
+        n_pose, n_transl = _noisy_params(pose, transl + root_offset, rng_noise, cfg.noise, size_m)
         truth = {"pose": pose.tolist(), "transl": transl.tolist(), "expression": expr.tolist(), "archetype": arch}
         truths.append(truth)
         train_frames.append(
@@ -419,15 +437,12 @@ def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[Benchma
             r = float(c.norm())
             eval_frames.append(
                 Frame(
-                    K=sub.K[j].numpy(), w2c=sub.w2c[j].numpy(), pose=pose_c.numpy(), transl=np.zeros(3, np.float32),
+                    K=sub.K[j].numpy(), w2c=sub.w2c[j].numpy(), pose=pose_c.numpy(), transl=root_offset.numpy().astype(np.float32),
                     expression=np.zeros(model.num_expr, np.float32), rgb=maps["rgb"][j], mask=maps["mask"][j],
                     normal=maps["normal"][j], depth=maps["depth"][j], depth_kind="metric",
                     view=View(polar=math.degrees(math.acos(float(c[1]) / r)), azimuth=math.degrees(math.atan2(float(c[0]), float(c[2]))), radius=r),
                 )
             )
-    # the shared shape as a fitter would report it (noisy when noise is on; its own random stream)
-    shape_est = _noisy_shape(ident.shape, np.random.default_rng([seed, 0x5A9E]), cfg.noise,
-                             getattr(model, "shape_scale", 1.0), getattr(model, "shape_range", (0.0, 1.0))).numpy()
     meta = SubjectMeta(
         kind=kind, model=getattr(model, "model_id", MODEL_IDS[kind]), num_joints=model.num_joints, num_shape=model.num_shape, num_expr=model.num_expr,
         shape=shape_est.astype(np.float32), name=name, source=_source(model, kind), seed=int(seed),

@@ -135,11 +135,36 @@ def test_noise_model(hand, tmp_path):
     assert not np.allclose(noisy.meta.shape, clean.meta.shape)
     np.testing.assert_allclose(noisy.meta.extra["truth"]["shape"], clean.meta.shape, atol=1e-6)
     assert np.abs(noisy.meta.shape - clean.meta.shape).max() < 0.2
-    # the evaluation views are the exact truth at every noise level
+    # the evaluation views are the exact truth at every noise level; their translation is the
+    # root alignment of the estimated shape (true minus estimated rest root joint)
+    js = hand.rest_joints(torch.stack([torch.from_numpy(clean.meta.shape), torch.from_numpy(noisy.meta.shape)]))[:, 0]
+    offset = (js[0] - js[1]).numpy()
+    assert np.linalg.norm(offset) > 1e-3  # Anny's hand moves with the body phenotypes
     for ec, en in zip(clean.eval, noisy.eval):
-        for key in ("rgb", "mask", "normal", "depth", "pose", "transl", "K", "w2c"):
+        for key in ("rgb", "mask", "normal", "depth", "pose", "K", "w2c"):
             np.testing.assert_array_equal(getattr(ec, key), getattr(en, key), err_msg=key)
         assert en.depth_kind == "metric"
+        np.testing.assert_array_equal(ec.transl, np.zeros(3, np.float32))
+        np.testing.assert_allclose(en.transl, offset, atol=1e-6)
+    # the fitted training translations carry the same offset (plus a translation error of ~2 mm)
+    dt = np.stack([fn.transl - fc.transl for fc, fn in zip(clean.train, noisy.train)]) - offset
+    assert np.abs(dt).max() < 0.01 and np.abs(dt).max() > 0
+
+
+def test_root_aligned_template_matches_the_truth(hand, tmp_path):
+    """With a noisy shape, the estimated-shape template at the evaluation frames' translation
+    (root-aligned) covers the true silhouette; at the origin it is shifted off it."""
+    s = load_subject(generate_subject(hand, "hand", 5, tmp_path / "noisy", _cfg("hand", 1.0)), splits=("eval",))
+    shape = torch.from_numpy(s.meta.shape)[None]
+    for f in s.eval:
+        cams = Cameras(K=torch.from_numpy(f.K), w2c=torch.from_numpy(f.w2c), width=f.width, height=f.height).resize(96, 96)
+        target = f.mask[..., 0]
+        ious = []
+        for transl in (torch.from_numpy(f.transl)[None], torch.zeros(1, 3)):
+            v = hand(torch.from_numpy(f.pose)[None], shape=shape, transl=transl).vertices[0]
+            fit = torch.nn.functional.avg_pool2d(render_mesh(v, hand.faces, cams).mask.permute(0, 3, 1, 2), 2)[0, 0].numpy()
+            ious.append(np.minimum(fit, target).sum() / np.maximum(fit, target).sum())
+        assert ious[0] > 0.9 and ious[0] > ious[1], ious
 
 
 def test_splits_are_disjoint(hand):
