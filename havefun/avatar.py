@@ -80,7 +80,7 @@ class DrivableMesh:
 class Avatar(nn.Module):
     """An animatable avatar for one subject (``model`` and its ``shape``)."""
 
-    def __init__(self, model: ParametricModel, shape: torch.Tensor, cfg: AvatarConfig) -> None:
+    def __init__(self, model: ParametricModel, shape: torch.Tensor, cfg: AvatarConfig, *, init_geometry: bool = True) -> None:
         super().__init__()
         self.model = model
         self.cfg = cfg
@@ -96,7 +96,9 @@ class Avatar(nn.Module):
         self.template = TemplateMesh(verts, faces)
         if self.method in ("havefun", "static"):
             grid = int(cfg.grid) if str(cfg.grid).isdigit() and cfg.grid_shape == "box" else cfg.grid
-            self.dmtet = DMTet.from_mesh(verts, faces, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape)
+            # init_geometry=False (from_state): the SDF comes from the checkpoint, not from the template
+            self.dmtet = DMTet.from_mesh(verts, faces, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape,
+                                         init_sdf=init_geometry)
             lo, hi = self.dmtet.grid_verts.min(0).values, self.dmtet.grid_verts.max(0).values
         else:
             self.dmtet = None
@@ -248,7 +250,7 @@ class Avatar(nn.Module):
         model = model or load_avatar_model(state, device=device, model_dir=model_dir)
         cfg = dict(state["config"])
         tex = TextureConfig(**cfg.pop("texture"))
-        avatar = Avatar(model, state["shape"].to(device), AvatarConfig(**cfg, texture=tex))
+        avatar = Avatar(model, state["shape"].to(device), AvatarConfig(**cfg, texture=tex), init_geometry=False)
         missing, unexpected = avatar.load_state_dict(state["state_dict"], strict=False)
         missing = [k for k in missing if not k.startswith("model.")]
         if missing or unexpected:

@@ -85,3 +85,24 @@ def test_render_calls_in_the_same_poses_share_the_posed_mesh():
         avatar.render(cams, pose, expr, transl, mesh=mesh)  # no_grad: not the graph-carrying copy
     assert len(mesh._posed) == 3
     assert len(avatar.extract()._posed) == 0
+
+
+def test_from_state_loads_the_geometry_without_recomputing_the_template_sdf(monkeypatch):
+    """A checkpointed avatar is rebuilt without the template's signed distance (its SDF comes from
+    the checkpoint): the same parameters and the same render as the avatar it was saved from."""
+    import havefun.geometry.sdf as sdf_mod
+
+    model = load_model("hand")
+    torch.manual_seed(0)
+    avatar = Avatar(model, torch.zeros(model.num_shape), AvatarConfig(grid="16", texture=TextureConfig(log2_hashmap_size=10, max_res=32)))
+    with torch.no_grad():
+        avatar.dmtet.sdf.add_(0.003 * torch.randn_like(avatar.dmtet.sdf))
+    state = avatar.state()
+    monkeypatch.setattr(sdf_mod, "mesh_sdf", lambda *a, **k: (_ for _ in ()).throw(AssertionError("template SDF recomputed")))
+    back = Avatar.from_state(state, model=model)
+    for k, v in avatar.state_dict().items():
+        assert torch.equal(v, back.state_dict()[k]), k
+    cams = cameras_from_spherical(30.0, 10.0, 1.0, fov_y_deg=40.0, width=24, height=24)
+    pose = torch.zeros(model.num_joints, 3)
+    a, b = avatar.render(cams, pose), back.render(cams, pose)
+    assert torch.equal(a.rgb, b.rgb) and torch.equal(a.mask, b.mask)

@@ -189,6 +189,7 @@ class DMTet(torch.nn.Module):
         backend: str = "warp",
         sign: str = "winding",
         shape: str = "cube",
+        init_sdf: bool = True,
     ) -> "DMTet":
         """A DMTet whose grid encloses the mesh's bounding box (with ``margin``) and whose SDF is
         the mesh's signed distance (so the first extracted surface is the mesh).
@@ -202,6 +203,8 @@ class DMTet(torch.nn.Module):
             shape: ``"cube"`` (the paper's cubic grid, fitted by :func:`fit_grid`) or ``"box"``
                 (:func:`box_grid`: ``grid`` cells along the longest side of the box, proportionally
                 fewer along the others; ``grid`` must then be a preset name or an int).
+            init_sdf: ``False`` leaves the SDF at 0 (the caller loads one, e.g. from a checkpoint:
+                the mesh's signed distance costs ~0.5 s at the default grid).
         """
         if not isinstance(verts_vx3, torch.Tensor) or verts_vx3.ndim != 2 or verts_vx3.shape[1] != 3:
             raise ValueError(f"DMTet.from_mesh(): verts must be a float tensor [V, 3], got {getattr(verts_vx3, 'shape', type(verts_vx3))}")
@@ -217,7 +220,8 @@ class DMTet(torch.nn.Module):
                 grid = tet_grid(grid)
             grid = fit_grid(grid, lo, hi, margin=margin).to(verts_vx3.device)
         dmtet = cls(grid, max_disp_cells=max_disp_cells, backend=backend)
-        dmtet.init_sdf_from_mesh(verts_vx3, faces_fx3, sign=sign)
+        if init_sdf:
+            dmtet.init_sdf_from_mesh(verts_vx3, faces_fx3, sign=sign)
         return dmtet
 
     @torch.no_grad()
