@@ -350,6 +350,87 @@ def test_workflow_rerun_on_changed_params_starts_over(tiny_workflow, snakemake_t
     assert meta["fingerprint"]["config"] == after["fingerprint"]["config"]
 
 
+_PAUSE = """\
+import os
+if os.environ.get("HAVEFUN_TEST_PAUSE_AFTER_CHECKPOINT"):  # this test's only: pause a job after its first checkpoint
+    import time
+    from pathlib import Path
+
+    import havefun.io as io
+
+    real = io.save_torch
+
+    def save_torch(obj, dst):
+        out = real(obj, dst)
+        if Path(dst).name == "checkpoint.pt":
+            Path(os.environ["HAVEFUN_TEST_PAUSE_AFTER_CHECKPOINT"]).write_text(str(os.getpid()))
+            time.sleep(300)
+        return out
+
+    io.save_torch = save_torch
+"""
+
+
+def test_workflow_kill_9_of_snakemake_and_its_job_then_rerun(tiny_workflow, snakemake_tiny, tmp_path):
+    """kill -9 of Snakemake and of the reconstruction it runs (their process group: a lost session, an OOM
+    kill), once the job has written its first checkpoint: the next invocation says the folder is locked;
+    after --unlock it re-runs the job, which resumes from its checkpoint, and the avatar and losses equal
+    the unbroken run's bit for bit."""
+    import shutil
+    import signal
+    import time
+
+    wd = tmp_path / "wd"
+    shutil.copytree(tiny_workflow, wd, symlinks=True)
+    rel = "results/reconstruct/hand_eval_000/havefun/2shot/base"
+    run = wd / rel
+    good = _state(run / "avatar.pt")["state_dict"]
+    good_losses = (run / "losses.csv").read_text()
+    for name in ("avatar.pt", "checkpoint.pt", "meta.json"):  # the job runs again from its start
+        (run / name).unlink()
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_PAUSE)
+    ready = tmp_path / "paused"
+    env = snakemake_tiny.env()
+    env["PYTHONPATH"] = str(hook) + os.pathsep + env["PYTHONPATH"]
+    env["HAVEFUN_TEST_PAUSE_AFTER_CHECKPOINT"] = str(ready)
+    p = subprocess.Popen(snakemake_tiny.cmd(wd, f"{rel}/avatar.pt"), env=env, cwd=ROOT, start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 600
+        while not ready.exists() and p.poll() is None and time.time() < deadline:
+            time.sleep(0.2)
+        assert ready.exists(), f"the job never reached its first checkpoint (snakemake exited {p.poll()})"
+        os.killpg(p.pid, signal.SIGKILL)  # Snakemake, its shell and the job
+        p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    job = int(ready.read_text())
+    for _ in range(100):  # the job is gone too (a zombie until its parent, killed too, is reaped by init)
+        try:
+            os.kill(job, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    assert _state(run / "checkpoint.pt")["step"] == 3 and not (run / "avatar.pt").exists()
+    r = snakemake_tiny.run(wd, f"{rel}/avatar.pt")
+    out = r.stdout + r.stderr
+    assert r.returncode != 0 and "--unlock" in out, out[-3000:]  # the killed Snakemake's lock
+    r = snakemake_tiny.run(wd, "--unlock")
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    r = snakemake_tiny.run(wd, f"{rel}/avatar.pt")  # no output of the killed job exists: nothing incomplete to trust
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    log = (wd / "results/logs/reconstruct/hand_eval_000/havefun_2shot_base.log").read_text()
+    assert "resuming" in log and "from step 3" in log, log[-2000:]
+    new = _state(run / "avatar.pt")["state_dict"]
+    for k in good:
+        torch.testing.assert_close(new[k], good[k], rtol=0, atol=0, msg=k)
+    assert (run / "losses.csv").read_text() == good_losses
+
+
 # ------------------------------------------------------------------ one line naming the path and the cause
 @pytest.fixture(scope="module")
 def hand_run(hand_subject, tmp_path_factory):
