@@ -85,7 +85,7 @@ TITLES = {
     "ablation_normal_depth": "Effect of the normal and depth losses, body (supplement Table 5)",
     "sds_8shot": "Effect of λ_sds, 8-shot body (supplement Table 6)",
     "ablation_inputs": "Effect of the estimator inputs: simulated estimates (the default) against oracle (noise-free) inputs",
-    "seeds": "Seed spread: the same subject and inputs, optim.seed 0, 1, 2",
+    "seeds": "Seed spread: the same subject and inputs, one run per optim.seed",
 }
 
 
@@ -497,6 +497,13 @@ def _num(x):
         return x
 
 
+def _reading_name(m: Metric) -> str:
+    """A metric's name in a sentence: its label less the arrow, and less a unit the value carries."""
+    name = m.label.rstrip(" ↑↓")
+    unit = _UNITS.get(m.key, "").strip()
+    return name[: -len(unit) - 1] if unit and name.endswith(" " + unit) else name
+
+
 def seed_spread(seed_rows: list[dict]) -> dict:
     """Per dataset (``FS-Anny-Body`` ...) and metric, the seed standard deviation of the seed table
     (rows of ``seeds.csv``: one per subject and shots; the mean over rows when there are several)."""
@@ -524,7 +531,7 @@ def reading(pair_rows: list[dict], seeds: Optional[dict] = None, metrics=READING
         lo, hi = _num(pr.get("ci_lo")), _num(pr.get("ci_hi"))
         unit = _UNITS.get(m.key, "")
         ci = f" [95 % CI {lo:+.{m.digits}f}, {hi:+.{m.digits}f}]" if lo is not None else ""
-        name = m.label.rstrip(" ↑↓")
+        name = _reading_name(m)
         text = (f"{pr['dataset']}, {pr['a']} against {pr['b']}: {name} {d:+.{m.digits}f}{unit}{ci}, better on {int(_num(pr['wins']))} "
                 f"and worse on {int(_num(pr['losses']))} of {n} subject{'s' if n != 1 else ''}")
         good = d > 0 if m.higher_better else d < 0
@@ -552,7 +559,7 @@ def seed_sentences(seeds: dict, seed_rows: list[dict]) -> list[str]:
         rows = [r for r in seed_rows if str(r.get("row", "")).startswith(dataset + " |")]
         where = "; ".join(f"{subj}, {shots}-shot" for _, shots, subj in (str(r["row"]).split(" | ") for r in rows))
         n = max((int(_num(r.get("seeds")) or 0) for r in rows), default=0)
-        parts = [f"{METRIC[k].label.rstrip(' ↑↓')} {v:.{METRIC[k].digits}f}{_UNITS.get(k, '')}"
+        parts = [f"{_reading_name(METRIC[k])} {v:.{METRIC[k].digits}f}{_UNITS.get(k, '')}"
                  for k, v in ms.items() if k in READING_METRICS]
         if parts:
             out.append(f"- **Seed noise**, {dataset} ({where}, {n} seeds): standard deviation over seeds "
@@ -655,7 +662,7 @@ def readme_block(tables: str) -> str:
     seed_rows = _read_csv(t / "seeds.csv") if (t / "seeds.csv").is_file() else []
     seeds = seed_spread(seed_rows)
     pairs = []
-    for name in ("comparison", "ablation_inputs", "ablation_normal_depth"):
+    for name in ("comparison", "ablation_inputs"):  # the ablations of the losses: docs/RESULTS.md
         if (t / f"{name}.pairs.csv").is_file():
             pairs += _read_csv(t / f"{name}.pairs.csv")
     lines = seed_sentences(seeds, seed_rows) + reading(pairs, seeds, README_METRICS)

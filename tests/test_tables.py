@@ -229,7 +229,7 @@ def test_publish_rewrites_the_generated_blocks_from_a_run(tmp_path):
     assert block == readme_block(str(root / "docs" / "results"))  # what tests/test_docs_results.py checks
     assert "| FS-Anny-Hand | template | 4 | 3 | 32.00 ± 1.00 |" in block and "0.30" in block
     assert block.index("**Seed noise**") < block.index("**Loses**: FS-Anny-Hand, havefun 4-shot against template 4-shot: PSNR -6.00 dB")
-    assert "Chamfer cm -0.50" not in block and "Chamfer cm +0.50 cm" in block  # havefun's surface is further off
+    assert "Chamfer -0.50" not in block and "Chamfer +0.50 cm" in block  # havefun's surface is further off
     doc = (root / "docs" / "RESULTS.md").read_text()
     assert doc.startswith("# Results\n\nintro\n\n") and doc.endswith("## Older runs\n") and "### Comparison" in doc
     for name in ("comparison.csv", "comparison.pairs.csv", "seeds.csv", "run.txt"):
