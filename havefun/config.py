@@ -97,7 +97,9 @@ class ModelConfig:
     # step; 0 = unbounded): grid vertices further from the template keep their sign, so no
     # bubble or floater forms there (docs/GEOMETRY.md, "Learning rates, canonical offset, SDF band")
     sdf_band_cells: float = 0.0
-    # learn a translation of the whole canonical surface (AvatarConfig.offset; optim.lr_offset)
+    # learn a translation of the whole canonical surface (AvatarConfig.offset; optim.lr_offset): on val
+    # it carries the hand to where the photos show it when the fitted shape misplaces its template
+    # (hand 4 shots masked PSNR +0.8 dB; body -0.3 dB: on for the hand only, configs/subject/hand.yaml)
     offset: bool = False
     texture: TextureConfig = field(default_factory=TextureConfig)
 
@@ -118,9 +120,11 @@ class LossConfig:
     mask: float = 2.0  # MSE
     lap: float = 0.0  # λ_lap, Laplacian normal loss (Eq. 11; hand: 1)
     sdf_reg: float = 0.01  # DMTet sign-flip regulariser (decays linearly to 0 over the run)
-    sdf_residual: float = 0.0  # mean squared SDF residual over the template's SDF, in grid cells
+    # mean squared SDF residual over the template's SDF, in grid cells (hand: 1, configs/subject/hand.yaml:
+    # on val one component instead of 4.7, LPIPS 0.132 -> 0.128, masked PSNR -0.15 dB; docs/RESULTS.md)
+    sdf_residual: float = 0.0
     # × this on the grid vertices whose nearest template triangle no training view sees (the
-    # surface stays at the template where no photo constrains it)
+    # surface stays at the template where no photo constrains it; hand: 10)
     sdf_unseen_weight: float = 1.0
     lambda_sds: Optional[float] = None  # λ_sds (Eq. 12); None = the paper's per-shot default
     # texture smoothness: mean |C(p) - C(p + δ)| over tex_smooth_points random surface points, δ ~ N(0, σ²)
@@ -134,8 +138,10 @@ class LossConfig:
     # where the texture terms (rgb, perceptual) compare colours: "image" (every pixel, the paper's
     # formulation) or "subject" (outside the true mask the render is replaced by the truth, so the
     # colour field is never pushed towards the background where the surface overshoots the
-    # silhouette; the mask term alone moves the silhouette)
-    rgb_region: str = "image"
+    # silhouette; the mask term alone moves the silhouette). "subject" on val (issue 18), 4 shots: masked PSNR
+    # hand +1.5 dB for HaveFun and template alike, body +3.3 dB; LPIPS hand 0.23 -> 0.14, body 0.20 -> 0.17
+    # (docs/RESULTS.md, "Quality changes, measured on val")
+    rgb_region: str = "subject"
 
 
 @dataclass
@@ -148,7 +154,7 @@ class OptimConfig:
     # 0.44 for the hand, whose surface split into ~70 closed fragments (docs/GEOMETRY.md, RESULTS.md)
     lr_sdf: float = 0.05
     lr_deform: float = 0.002  # the displacement's (pre-tanh) rate
-    lr_offset: float = 0.05  # model.offset's Adam step, in grid cells per iteration
+    lr_offset: float = 0.5  # model.offset's Adam step, in grid cells per iteration (val: 0.05 too slow, 2 worse)
     milestones: list[int] = field(default_factory=list)  # lr × gamma at these steps (paper body: 7500, 15000)
     gamma: float = 0.1
     checkpoint_every: int = 100

@@ -9,3 +9,10 @@ loss:
   mask: 2.0
   lap: 1.0
   crops: false
+  sdf_residual: 1.0
+  sdf_unseen_weight: 10.0
+# issue 18, chosen on val (docs/RESULTS.md, "Quality changes, measured on val"): a learned canonical offset
+# (the fitted shape moves the Anny hand's template 1-3 cm against its root) and the SDF residual prior,
+# 10x where no training view sees the template (one watertight component instead of ~5)
+model:
+  offset: true
