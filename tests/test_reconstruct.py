@@ -91,13 +91,14 @@ def test_lpips_perceptual_kind_recorded(hand_subject, tmp_path):
 def test_sdf_residual_band_and_unseen_prior(hand_subject, tmp_path):
     """The SDF stays within the band of the template's, the residual prior is logged, and the
     unseen-vertex weights are 1 where a training view sees the nearest template triangle."""
-    import torch
-
     from havefun.avatar import Avatar
+    from havefun.geometry.sdf import mesh_sdf
 
     run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=6", "optim.log_every=1", "model.sdf_band_cells=0.5",
                            "loss.sdf_residual=1.0", "loss.sdf_unseen_weight=10", "optim.lr_sdf=0.5"))
-    avatar = Avatar.load(run / "avatar.pt")
+    avatar = Avatar.load(run / "avatar.pt")  # a loaded avatar has no sdf_init (Avatar.from_state skips it): recompute it
+    verts, faces = avatar.model.template(avatar.shape)
+    avatar.dmtet.sdf_init.copy_(mesh_sdf(avatar.dmtet.grid_verts, verts.detach(), faces))
     r = avatar.dmtet.sdf_residual_cells().detach()
     assert float(r.abs().max()) <= 0.5 + 1e-4 and float(r.abs().max()) > 0
     assert "sdf_residual" in (run / "losses.csv").read_text().splitlines()[0]

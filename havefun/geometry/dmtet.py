@@ -174,7 +174,8 @@ class DMTet(torch.nn.Module):
         self.sdf = torch.nn.Parameter(torch.zeros(grid.num_verts, device=grid.device))
         self.deform = torch.nn.Parameter(torch.zeros(grid.num_verts, 3, device=grid.device))
         # the SDF it was initialised with (the template's): the prior the residual is measured
-        # from; not saved (rebuilt by init_sdf_from_mesh when an avatar is rebuilt)
+        # from, for training; not saved (zero in an avatar loaded by Avatar.from_state, which skips
+        # the template's signed distance)
         self.register_buffer("sdf_init", torch.zeros(grid.num_verts, device=grid.device), persistent=False)
 
     @classmethod
