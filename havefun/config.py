@@ -97,9 +97,9 @@ class ModelConfig:
     # step; 0 = unbounded): grid vertices further from the template keep their sign, so no
     # bubble or floater forms there (docs/GEOMETRY.md, "Learning rates, canonical offset, SDF band")
     sdf_band_cells: float = 0.0
-    # learn a translation of the whole canonical surface (AvatarConfig.offset; optim.lr_offset): on val
-    # it carries the hand to where the photos show it when the fitted shape misplaces its template
-    # (hand 4 shots masked PSNR +0.8 dB; body -0.3 dB: on for the hand only, configs/subject/hand.yaml)
+    # learn a translation of the whole canonical surface (AvatarConfig.offset; optim.lr_offset): it carries
+    # the surface to where the photos show it when the fitted translation misplaces the template; off since
+    # the benchmark is root-aligned (val hand masked PSNR 19.2 without, 13.3 with; docs/RESULTS.md)
     offset: bool = False
     texture: TextureConfig = field(default_factory=TextureConfig)
 
@@ -126,6 +126,7 @@ class LossConfig:
     # × this on the grid vertices whose nearest template triangle no training view sees (the
     # surface stays at the template where no photo constrains it; hand: 10)
     sdf_unseen_weight: float = 1.0
+    pose_reg: float = 1.0  # × mean squared pose correction (rad² per bone + translation², see optim.lr_pose)
     lambda_sds: Optional[float] = None  # λ_sds (Eq. 12); None = the paper's per-shot default
     # texture smoothness: mean |C(p) - C(p + δ)| over tex_smooth_points random surface points, δ ~ N(0, σ²)
     # with σ = tex_smooth_radius grid cells (colour where no pixel looks follows its surroundings)
@@ -155,6 +156,10 @@ class OptimConfig:
     lr_sdf: float = 0.05
     lr_deform: float = 0.002  # the displacement's (pre-tanh) rate
     lr_offset: float = 0.5  # model.offset's Adam step, in grid cells per iteration (val: 0.05 too slow, 2 worse)
+    # refinement of the training images' estimated poses (havefun.pose_refine): Adam's step for the
+    # per-bone rotation corrections (radians) and per-view translation (tenths of the template's
+    # size); 0 = the estimates as given. 0.002 chosen on val with estimator noise on (docs/RESULTS.md)
+    lr_pose: float = 0.002
     milestones: list[int] = field(default_factory=list)  # lr × gamma at these steps (paper body: 7500, 15000)
     gamma: float = 0.1
     checkpoint_every: int = 100
@@ -222,7 +227,9 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     for name in ("lr", "lr_mlp", "lr_sdf", "lr_deform", "lr_offset"):
         if getattr(cfg.optim, name) <= 0:
             problems.append(f"optim.{name} must be > 0, got {getattr(cfg.optim, name)}")
-    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "crop_weight"):
+    if cfg.optim.lr_pose < 0:
+        problems.append(f"optim.lr_pose must be >= 0 (0 = no pose refinement), got {cfg.optim.lr_pose}")
+    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "pose_reg", "crop_weight"):
         if getattr(cfg.loss, name) < 0:
             problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:

@@ -157,6 +157,7 @@ def crop_views(model, batch: dict, shape: torch.Tensor, resolution: int, full: d
     idx = torch.tensor(idx, device=batch["pose"].device)
     for k in ("pose", "expression", "transl"):
         out[k] = batch[k][idx]
+    out["view_index"] = idx  # the training view each crop is cut from
     out["has_normal"] = batch["has_normal"][idx] if batch.get("has_normal") is not None else None
     out["has_depth"] = batch["has_depth"][idx] if batch.get("has_depth") is not None else None
     return out
@@ -249,13 +250,15 @@ def _remove_stale(run_dir: Path, why: str) -> None:
         print(f"[reconstruct] starting over in {run_dir} ({why}): removed the earlier run's {', '.join(gone)}", file=sys.stderr)
 
 
-def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, gen_state, fingerprint: Optional[dict] = None) -> None:
+def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, gen_state, fingerprint: Optional[dict] = None,
+                     pose_refine=None) -> None:
     from havefun.io import save_torch
 
     state = {
         "fingerprint": fingerprint,
         "step": step,
         "avatar": avatar.state(),
+        "pose_refine": pose_refine.state_dict() if pose_refine is not None else None,
         "optimizer": opt.state_dict(),
         "scheduler": sched.state_dict(),
         "log": log_rows,
@@ -264,13 +267,14 @@ def _save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, 
     save_torch(state, path)
 
 
-def _write_renders(run_dir: Path, avatar, tgt: dict) -> None:
+def _write_renders(run_dir: Path, avatar, tgt: dict, pose_refine=None) -> None:
     import imageio.v3 as iio
 
     from havefun.io import atomic_path
 
     with torch.no_grad():
-        out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"])
+        pose, transl = pose_refine(tgt["pose"], tgt["transl"]) if pose_refine is not None else (tgt["pose"], tgt["transl"])
+        out = avatar.render(tgt["cameras"], pose, tgt["expression"], transl)
     rows = [np.concatenate([out.rgb[i].cpu().numpy(), tgt["rgb"][i].cpu().numpy()], 1) for i in range(len(tgt["cameras"]))]
     img = (np.clip(np.concatenate(rows, 0), 0, 1) * 255).round().astype(np.uint8)
     with atomic_path(run_dir / "renders" / "train_views.png") as tmp:
@@ -323,6 +327,15 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     avatar = Avatar(model, shape, _avatar_config(cfg)).to(device)
     perceptual = Perceptual.from_config(cfg.loss)
     groups = optimizer_groups(cfg, avatar)
+    pose_refine = None
+    if cfg.optim.lr_pose > 0:  # corrections of the photos' estimated poses (havefun.pose_refine)
+        from havefun.pose_refine import PoseRefinement
+
+        with torch.no_grad():
+            rest = model.rest_vertices(shape[None])[0]
+            size = float((rest.max(0).values - rest.min(0).values).norm())
+        pose_refine = PoseRefinement(tgt["pose"].shape[0], tgt["pose"].shape[1], 0.1 * size, device=device)
+        groups.append({"params": list(pose_refine.parameters()), "lr": cfg.optim.lr_pose, "name": "pose"})
     # fused: one kernel per parameter instead of ~8 passes over the hash table (2M entries at the
     # default preset): the step 23 -> 3.5 ms on the CPU, the same update to float rounding
     opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))
@@ -370,6 +383,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             opt.load_state_dict(state["optimizer"])
             sched.load_state_dict(state["scheduler"])
             gen.set_state(state["rng"])
+            if pose_refine is not None:
+                pose_refine.load_state_dict(state["pose_refine"])
             log_rows = state["log"]
             start = int(state["step"])
             print(f"[reconstruct] resuming {run_dir} from step {start} (its checkpoint was made with the same settings)", file=sys.stderr)
@@ -395,10 +410,17 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             raise ReconstructionError(f"the surface vanished at iteration {step} ({e}); last good checkpoint: {ckpt_path if last_good else 'none'}") from e
         terms = {}
         perceptual.step = step  # which images LPIPS sees this step, when loss.perceptual_images > 0
-        out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
+        pose, transl = tgt["pose"], tgt["transl"]
+        if pose_refine is not None:  # (the guidance keeps the estimates: its novel views are a function of the data)
+            pose, transl = pose_refine(tgt["pose"], tgt["transl"])
+            terms["pose_reg"] = cfg.loss.pose_reg * pose_refine.penalty()
+        out = avatar.render(tgt["cameras"], pose, tgt["expression"], transl, mesh=mesh)
         terms.update(_view_losses(out, tgt, cfg, perceptual))
         if crops is not None:
-            oc = avatar.render(crops["cameras"], crops["pose"], crops["expression"], crops["transl"], mesh=mesh)
+            cpose, ctransl = crops["pose"], crops["transl"]
+            if pose_refine is not None:
+                cpose, ctransl = pose_refine(crops["pose"], crops["transl"], index=crops["view_index"])
+            oc = avatar.render(crops["cameras"], cpose, crops["expression"], ctransl, mesh=mesh)
             for k, v in _view_losses(oc, crops, cfg, perceptual).items():
                 terms["crop_" + k] = cfg.loss.crop_weight * v
         if cfg.loss.lap > 0 and avatar.dmtet is not None:
@@ -438,7 +460,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             log_rows.append(row)
             bar.set_postfix({k: f"{v:.4f}" for k, v in row.items() if k not in ("step", "verts")})
         if (step + 1) % cfg.optim.checkpoint_every == 0:
-            _save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state(), fingerprint)
+            _save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state(), fingerprint, pose_refine)
             last_good = step + 1
     else:
         step = iters
@@ -448,8 +470,12 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
 
     avatar.save(run_dir / "avatar.pt")
     _write_losses(run_dir / "losses.csv", log_rows)
-    _write_renders(run_dir, avatar, tgt)
+    _write_renders(run_dir, avatar, tgt, pose_refine)
     mesh = avatar.extract()
+    if pose_refine is not None:  # the surface statistics in the poses the photos were matched in
+        with torch.no_grad():
+            p, t = pose_refine(tgt["pose"], tgt["transl"])
+        tgt = {**tgt, "pose": p, "transl": t}
     mesh_stats = _mesh_stats(avatar, mesh, tgt)
     write_json_atomic(run_dir / "meta.json", {
         "subject": str(cfg.data.subject_dir),
@@ -465,6 +491,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         "device": str(device),
         "seconds": time.time() - t_start,
         "mesh": mesh_stats,
+        "pose_refinement": pose_refine.describe() if pose_refine is not None else None,
         "train_resolution": tgt["cameras"].width,
         "fingerprint": {k: v for k, v in fingerprint.items() if k != "items"},
     })

@@ -274,14 +274,14 @@ def test_sds_guidance_in_the_loop_and_resume(hand_subject, tiny_prior, tmp_path)
 
 
 def test_canonical_offset_is_learned_saved_and_applied(hand_subject, tmp_path):
-    """model.offset (the hand's default): a learned translation of the whole canonical surface, saved with the
-    avatar and applied by extract() after the skinning transfer (the template's weights, not shifted
-    ones); without it the avatar has none (avatars saved before it load as such)."""
+    """model.offset (off by default since the benchmark is root-aligned): a learned translation of the whole
+    canonical surface, saved with the avatar and applied by extract() after the skinning transfer (the
+    template's weights, not shifted ones); without it the avatar has none (avatars saved before it load as such)."""
     import torch
 
     from havefun.avatar import Avatar
 
-    run = reconstruct(_cfg(hand_subject, tmp_path / "run"))
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "model.offset=true"))
     avatar = Avatar.load(run / "avatar.pt")
     assert avatar.offset is not None and float(avatar.offset.detach().abs().max()) > 0
     with torch.no_grad():
@@ -291,4 +291,4 @@ def test_canonical_offset_is_learned_saved_and_applied(hand_subject, tmp_path):
         still = avatar.extract()
     torch.testing.assert_close(moved.verts, still.verts + off)
     torch.testing.assert_close(moved.weights, still.weights)
-    assert Avatar.load(reconstruct(_cfg(hand_subject, tmp_path / "plain", "model.offset=false")) / "avatar.pt").offset is None
+    assert Avatar.load(reconstruct(_cfg(hand_subject, tmp_path / "plain")) / "avatar.pt").offset is None

@@ -11,8 +11,7 @@ loss:
   crops: false
   sdf_residual: 1.0
   sdf_unseen_weight: 10.0
-# issue 18, chosen on val (docs/RESULTS.md, "Quality changes, measured on val"): a learned canonical offset
-# (the fitted shape moves the Anny hand's template 1-3 cm against its root) and the SDF residual prior,
-# 10x where no training view sees the template (one watertight component instead of ~5)
-model:
-  offset: true
+# issue 18, chosen on val (docs/RESULTS.md, "Quality changes, measured on val"): the SDF residual prior,
+# 10x where no training view sees the template (one watertight component instead of ~4). The learned
+# canonical offset (model.offset) made up for the benchmark's un-aligned fitted translations; with them
+# root-aligned it moves the hand off its photos (val masked PSNR 13.3 with it, 19.2 without): off.
