@@ -75,6 +75,19 @@ def geometry_of(avatar, mesh, ev: dict, subject_dir, n_points: int = 30000) -> d
     return g
 
 
+@torch.no_grad()
+def root_shift(model, subject_shape, avatar_shape) -> torch.Tensor:
+    """float ``[3]``: rest root joint of ``subject_shape`` minus that of ``avatar_shape`` (zeros when
+    they are equal): added to the eval frames' translation, it puts the avatar's root where the
+    frames put the subject's fitted shape's."""
+    a = torch.as_tensor(subject_shape, dtype=torch.float32).reshape(1, -1).cpu()
+    b = torch.as_tensor(avatar_shape, dtype=torch.float32).detach().reshape(1, -1).cpu()
+    if a.shape != b.shape or torch.equal(a, b):
+        return torch.zeros(3)
+    j = model.rest_joints(torch.cat([a, b]).to(model.device))[:, 0].cpu()
+    return (j[0] - j[1]).float()
+
+
 def evaluate(cfg: EvaluateConfig) -> dict:
     """Evaluate one run; returns the metrics dict written to ``metrics.json``."""
     import imageio.v3 as iio
@@ -110,6 +123,9 @@ def evaluate(cfg: EvaluateConfig) -> dict:
         raise ValueError(f"the avatar in {run} is a {avatar.model.kind} avatar of the {avatar.model.model_id!r} model, but the subject at "
                          f"{subject_dir} is a {subject.meta.kind} of the {subject.meta.model!r} model{made}; pass its own subject_dir")
     ev = subject.batch("eval", device=device)
+    # the eval frames' translation root-aligns the subject's (fitted) shape with the truth (docs/DATA.md);
+    # an avatar of another shape (e.g. one reconstructed from oracle inputs) is aligned for its own
+    ev["transl"] = ev["transl"] + root_shift(avatar.model, subject.meta.shape, avatar.shape).to(ev["transl"])
     cams = ev["cameras"]
     with torch.no_grad():
         mesh = avatar.extract()

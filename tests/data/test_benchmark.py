@@ -193,3 +193,16 @@ def test_config_errors():
         BenchmarkConfig(kind="cat")
     with pytest.raises(ValueError, match="n_train"):
         BenchmarkConfig(kind="body", n_train=9)
+
+
+def test_evaluation_aligns_an_avatar_of_another_shape(hand, tmp_path):
+    """evaluate's root_shift: zero for the subject's own (fitted) shape; for the true shape (an
+    avatar from oracle inputs) it cancels the eval frames' root offset, so that avatar sits at the
+    truth's place too."""
+    from havefun.evaluate import root_shift
+
+    s = load_subject(generate_subject(hand, "hand", 5, tmp_path / "noisy", _cfg("hand", 1.0)), splits=("eval",))
+    truth = np.asarray(s.meta.extra["truth"]["shape"], np.float32)
+    assert torch.equal(root_shift(hand, s.meta.shape, torch.from_numpy(s.meta.shape)), torch.zeros(3))
+    shifted = torch.from_numpy(s.eval[0].transl) + root_shift(hand, s.meta.shape, torch.from_numpy(truth))
+    assert float(shifted.abs().max()) < 1e-6  # the truth's own frame: no translation
