@@ -100,8 +100,9 @@ SelectTypeParameters=CR_Core_Memory
 ReturnToService=2
 # a cancelled or timed-out job gets SIGTERM, then SIGKILL KillWait seconds later
 KillWait=5
-# finished jobs stay visible to squeue for 5 minutes (the Snakemake executor's status queries)
-MinJobAge=300
+# finished jobs stay visible to squeue for an hour: the Snakemake executor's status queries, and the
+# cluster tests read every job a workflow ran (on a loaded machine one test outlasted 5 minutes)
+MinJobAge=3600
 $node NodeAddr=127.0.0.1 State=UNKNOWN
 PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF

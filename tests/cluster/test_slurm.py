@@ -128,10 +128,12 @@ def test_workflow_on_slurm_rerun_after_scancel_matches_local_run(slurm_cluster, 
                             env=snakemake_tiny.env(), cwd=ROOT)
     comment = "rule_reconstruct_wildcards_" + "_".join(KILLED)
     killed = None
+    seen = set()  # the rules of the jobs the cluster ran, as seen while waiting (squeue forgets old ones)
     try:
         deadline = time.time() + 600
         while killed is None and proc.poll() is None and time.time() < deadline:
             for job in slurm_cluster.jobs():
+                seen.add(job["comment"].split("_wildcards_")[0])
                 # running, and its stage has started (the rule's shell command opened its log)
                 if job["comment"] == comment and job["state"] == "RUNNING" and (wd / KILLED_LOG).exists():
                     slurm_cluster.cmd("scancel", job["id"])
@@ -170,7 +172,7 @@ def test_workflow_on_slurm_rerun_after_scancel_matches_local_run(slurm_cluster, 
         assert (wd / KILLED_DIR / name).is_file(), name
     assert _temporaries(wd / "results") == []
     # every job ran on the cluster, the heavy ones as SLURM jobs (the seconds-long ones are localrules)
-    comments = {j["comment"].split("_wildcards_")[0] for j in slurm_cluster.jobs()}
+    comments = seen | {j["comment"].split("_wildcards_")[0] for j in slurm_cluster.jobs()}
     assert {"rule_generate_subject", "rule_reconstruct", "rule_evaluate"} <= comments, comments
     # the SLURM log of the cancelled job is kept for the user
     assert list((wd / "results" / "logs" / "slurm" / "rule_reconstruct").rglob(f"{killed}.log"))
@@ -182,7 +184,8 @@ def test_workflow_on_slurm_rerun_after_scancel_matches_local_run(slurm_cluster, 
     assert differ == [], differ
     # the avatars: the same tensors (the pickles' bytes differ from run to run)
     avatars = sorted((tiny_workflow / "results").glob("reconstruct/**/avatar.pt"))
-    assert len(avatars) == 8
+    on_slurm = sorted((wd / "results").glob("reconstruct/**/avatar.pt"))
+    assert len(avatars) >= 8 and [a.relative_to(tiny_workflow) for a in avatars] == [b.relative_to(wd) for b in on_slurm]
     for a in avatars:
         b = wd / a.relative_to(tiny_workflow)
         assert _checkpoint_differences(a, b) == [], a.relative_to(tiny_workflow)
