@@ -42,9 +42,9 @@ from typing import Optional
 import torch
 from omegaconf import MISSING
 
-from havefun.motion.drive import DrivableMesh as MotionMesh
+from havefun.geometry.drivable import DrivableMesh
 
-__all__ = ["AnimateConfig", "FieldColoredMesh", "drivable_mesh", "frame_motion", "load_motions", "animate", "main"]
+__all__ = ["AnimateConfig", "drivable_mesh", "frame_motion", "load_motions", "animate", "main"]
 
 COLOR_MODES = ("field", "vertex")
 
@@ -85,28 +85,15 @@ def _register() -> None:
 _register()
 
 
-class FieldColoredMesh(MotionMesh):
-    """A :class:`havefun.motion.DrivableMesh` rendered with its colour field queried per pixel.
-
-    :func:`havefun.motion.render_frames` takes the colour arguments of
-    :func:`havefun.render.render_mesh` from :meth:`render_kwargs`; here they are the colour field and
-    the canonical vertices, so each covered pixel's colour is ``color_fn`` at its interpolated
-    canonical point (paper Eq. 9, the avatar's own render path) rather than interpolated
-    per-vertex colours.
-    """
-
-    def render_kwargs(self) -> dict:
-        return dict(color_fn=self.color_fn, canonical=self.verts)
-
-
-def drivable_mesh(avatar, color: str = "field", name: str = "avatar") -> MotionMesh:
+def drivable_mesh(avatar, color: str = "field", name: str = "avatar") -> DrivableMesh:
     """The avatar's canonical mesh with its transferred skinning, extracted once, as a
-    :class:`havefun.motion.DrivableMesh` (colours from ``avatar.texture``).
+    :class:`havefun.motion.DrivableMesh` with the model, shape and colours (``avatar.texture``).
 
     Args:
         avatar: a :class:`havefun.avatar.Avatar`.
-        color: ``"field"`` (render the texture field per pixel: :class:`FieldColoredMesh`) or
-            ``"vertex"`` (the field at the vertices, interpolated).
+        color: ``"field"`` (render the texture field per pixel at the interpolated canonical
+            points, paper Eq. 9, the avatar's own render path: ``per_pixel``) or ``"vertex"`` (the
+            field at the vertices, interpolated).
         name: the mesh name in exported files.
     Returns:
         a drivable mesh on the avatar's device: verts float32 ``[V, 3]`` (metres, canonical pose),
@@ -118,15 +105,15 @@ def drivable_mesh(avatar, color: str = "field", name: str = "avatar") -> MotionM
         raise ValueError(f"drivable_mesh(): color must be one of {COLOR_MODES}, got {color!r}")
     with torch.no_grad():
         m = avatar.extract(where="animate")
-    cls = FieldColoredMesh if color == "field" else MotionMesh
-    return cls(
+    return DrivableMesh(
         verts=m.verts.detach().float(),
-        faces=m.faces,
-        W=m.weights.detach().float(),
+        faces=m.faces.long(),
+        W=m.W.detach().float(),
         model=avatar.model,
-        E=None if m.expr is None else m.expr.detach().float(),
+        E=None if m.E is None else m.E.detach().float(),
         shape=avatar.shape.detach().reshape(-1),
         color_fn=avatar.texture,
+        per_pixel=color == "field",
         name=name,
     )
 

@@ -24,7 +24,8 @@ from torch import nn
 
 from havefun.body import canonical_to_pose
 from havefun.body.base import ParametricModel
-from havefun.geometry import DMTet, TemplateMesh, lbs, require_nonempty, transfer_skinning
+from havefun.geometry import DMTet, TemplateMesh, require_nonempty, transfer_skinning
+from havefun.geometry.drivable import DrivableMesh
 from havefun.render import Cameras, render_mesh
 from havefun.texture import TextureField
 
@@ -61,20 +62,6 @@ class AvatarConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"AvatarConfig: method must be one of {METHODS}, got {self.method!r}")
-
-
-@dataclass
-class DrivableMesh:
-    """The canonical mesh with its transferred skinning: everything driving needs."""
-
-    verts: torch.Tensor  # [Vm, 3] canonical, differentiable (havefun/static)
-    faces: torch.Tensor  # int32 [Fm, 3]
-    weights: torch.Tensor  # [Vm, J]
-    expr: Optional[torch.Tensor]  # [Vm, 3, K] or None
-    # posed copies made by Avatar.render from this mesh: [(transforms, expression, grad mode, posed, normals)],
-    # so that render calls of one iteration in the same poses (the body's views and their head and
-    # hand crops) pose the mesh and compute its normals once
-    _posed: list = field(default_factory=list, repr=False, compare=False)
 
 
 class Avatar(nn.Module):
@@ -131,10 +118,7 @@ class Avatar(nn.Module):
         if self.method == "static":
             v = mesh.verts[None].expand(B, -1, -1)
             return v if transl is None else v + transl.reshape(B, 1, 3)
-        T = canonical_to_pose(self.model, pose, shape=self.shape, transl=transl)
-        if mesh.expr is not None and expression is not None and expression.shape[-1] > 0:
-            return lbs(mesh.verts, mesh.weights, T, E=mesh.expr, expression=expression)
-        return lbs(mesh.verts, mesh.weights, T)
+        return mesh.pose(pose, expression, transl, model=self.model, shape=self.shape)
 
     # ------------------------------------------------------------------ rendering
     def render(
@@ -176,7 +160,7 @@ class Avatar(nn.Module):
         the same grad mode): one LBS and one normal computation per iteration for the views and crops."""
         from havefun.render import vertex_normals
 
-        use_expr = mesh.expr is not None and expr_u is not None and expr_u.shape[-1] > 0
+        use_expr = mesh.E is not None and expr_u is not None and expr_u.shape[-1] > 0
         e = expr_u if use_expr else None
         grad = torch.is_grad_enabled()
         for T, E, g, posed, normals in mesh._posed:
@@ -184,7 +168,7 @@ class Avatar(nn.Module):
                 (E is None and e is None) or (E is not None and e is not None and E.shape == e.shape and torch.equal(E, e))
             ):
                 return posed, normals
-        posed = lbs(mesh.verts, mesh.weights, transforms, E=mesh.expr, expression=e) if use_expr else lbs(mesh.verts, mesh.weights, transforms)
+        posed = mesh.pose(transforms=transforms, expression=e)
         normals = vertex_normals(posed, mesh.faces, backend="warp")
         if len(mesh._posed) < 4 and not transforms.requires_grad and (e is None or not e.requires_grad):
             mesh._posed.append((transforms, e, grad, posed, normals))

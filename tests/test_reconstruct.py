@@ -290,5 +290,5 @@ def test_canonical_offset_is_learned_saved_and_applied(hand_subject, tmp_path):
         avatar.offset.zero_()
         still = avatar.extract()
     torch.testing.assert_close(moved.verts, still.verts + off)
-    torch.testing.assert_close(moved.weights, still.weights)
+    torch.testing.assert_close(moved.W, still.W)
     assert Avatar.load(reconstruct(_cfg(hand_subject, tmp_path / "plain")) / "avatar.pt").offset is None

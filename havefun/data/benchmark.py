@@ -43,6 +43,7 @@ import torch
 import torch.nn.functional as F
 
 from havefun.data.format import Frame, SubjectMeta, View, write_subject
+from havefun.geometry.drivable import pose_mesh
 
 __all__ = [
     "NoiseConfig",
@@ -218,17 +219,12 @@ def render_truth(model, ident: Identity, pose: torch.Tensor, expression: Optiona
     Returns numpy float32 maps for each camera: rgb [B,H,W,3], mask [B,H,W,1], normal [B,H,W,3]
     (world, unit, 0 outside), depth [B,H,W,1] (camera z in metres, 0 outside).
     """
-    from havefun.body import canonical_to_pose
-    from havefun.geometry.skinning import lbs
     from havefun.render import render_mesh
 
     ss = cfg.supersample
     big = cams.resize(cams.width * ss, cams.height * ss)
-    T = canonical_to_pose(model, pose[None], shape=ident.shape[None])
-    if expression is not None and model.num_expr > 0:
-        posed = lbs(ident.canonical_verts, model.skin_weights, T, E=model.expr_dirs, expression=expression[None])[0]
-    else:
-        posed = lbs(ident.canonical_verts, model.skin_weights, T)[0]
+    posed = pose_mesh(ident.canonical_verts, model.skin_weights, model, pose[None], shape=ident.shape[None],
+                      E=model.expr_dirs if model.num_expr > 0 else None, expression=None if expression is None else expression[None])[0]
     lights = (*_lights(cfg.kind), cfg.ambient) if cfg.shading else None
     with torch.no_grad():
         out = render_mesh(posed, model.faces, big, uv=model.uv, face_uv=model.face_uv, texture=ident.texture, lights=lights)
@@ -350,11 +346,7 @@ def _fitting_radius(points: torch.Tensor, centre: torch.Tensor, polar, azim, fov
 
 def posed_vertices(model, ident, pose) -> torch.Tensor:
     """The identity's canonical vertices (clothing and hair offsets included) skinned to ``pose`` [J, 3]."""
-    from havefun.body import canonical_to_pose
-    from havefun.geometry.skinning import lbs
-
-    T = canonical_to_pose(model, pose[None], shape=ident.shape[None])
-    return lbs(ident.canonical_verts, model.skin_weights, T)[0].detach()
+    return pose_mesh(ident.canonical_verts, model.skin_weights, model, pose[None], shape=ident.shape[None])[0].detach()
 
 
 def fit_view_cameras(points: torch.Tensor, polar, azim, cfg: BenchmarkConfig, shared_radius: bool):

@@ -4,6 +4,7 @@
 * :mod:`.dmtet`    :class:`DMTet` (SDF + bounded displacement) and Warp marching tets (Eq. 6).
 * :mod:`.sdf`      signed distance to a mesh (Warp BVH), :class:`TemplateMesh` (cached ``wp.Mesh``).
 * :mod:`.skinning` skinning transfer from the template (Eq. 7) and LBS (Eq. 8).
+* :mod:`.drivable` :class:`DrivableMesh` and :func:`pose_mesh`, the one posing (model bone transforms + LBS).
 * :mod:`.regularizers` SDF sign-flip loss and Laplacian normal loss (Eq. 11).
 
 See ``docs/GEOMETRY.md`` for the conventions (grid scheme, SDF sign, triangle orientation).
@@ -18,6 +19,7 @@ from .dmtet import (
     marching_tets_ref,
     require_nonempty,
 )
+from .drivable import DrivableMesh, pose_mesh
 from .regularizers import laplacian_normal_loss, sdf_reg_loss, uniform_laplacian_apply, vertex_normals
 from .sdf import TemplateMesh, mesh_sdf, mesh_sdf_ref
 from .skinning import (
@@ -38,6 +40,8 @@ __all__ = [
     "marching_tets",
     "marching_tets_ref",
     "require_nonempty",
+    "DrivableMesh",
+    "pose_mesh",
     "laplacian_normal_loss",
     "sdf_reg_loss",
     "uniform_laplacian_apply",
