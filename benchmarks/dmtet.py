@@ -32,10 +32,10 @@ from pathlib import Path
 import torch
 
 from _common import add_write_args, machine_line, sync, write_section_blocks
+from havefun.body import canonical_to_pose
 from havefun.geometry import (
     DMTet,
     TemplateMesh,
-    canonical_to_pose_transforms,
     lbs,
     require_nonempty,
     transfer_skinning,
@@ -54,7 +54,7 @@ INTRO = (
 
 def load_template(kind: str, device, views: int, template_file: Path | None = None) -> dict:
     """The template of the step: canonical mesh, skinning weights, blendshapes and ``views`` pose
-    transforms (canonical -> pose, :func:`canonical_to_pose_transforms` of random poses).
+    transforms (canonical -> pose, :func:`havefun.body.canonical_to_pose` of random poses).
 
     From ``havefun.body`` (Anny body / hand), the synthetic limb, or a file written by
     ``--export-template`` (for machines without the model assets).
@@ -82,7 +82,7 @@ def load_template(kind: str, device, views: int, template_file: Path | None = No
     gen = torch.Generator().manual_seed(0)
     pose = (model.canonical_pose()[None] + 0.2 * torch.randn(views, j, 3, generator=gen).to(device)).detach()
     with torch.no_grad():
-        transforms = canonical_to_pose_transforms(model, pose)
+        transforms = canonical_to_pose(model, pose)
     return {
         "name": name,
         "verts": tv.detach().to(device),

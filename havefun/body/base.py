@@ -122,7 +122,8 @@ def linear_blend_skinning(
     weights: "Float[torch.Tensor, 'N J'] | Float[torch.Tensor, 'B N J']",
     transforms: "Float[torch.Tensor, 'B J 4 4']",
 ) -> "Float[torch.Tensor, 'B N 3']":
-    """LBS ``x'_n = Σ_j w_nj · T_j · x_n`` (plain torch; dense weights).
+    """LBS ``x'_n = Σ_j w_nj · T_j · x_n`` (plain torch; dense weights): the one LBS formula, used by
+    the models' forward and by :func:`havefun.geometry.lbs` (which adds checks and expressions).
 
     Args:
         points: float [B, N, 3] (or [1, N, 3], broadcast) points in the space ``transforms`` start from.
@@ -537,11 +538,15 @@ def canonical_to_pose(model: ParametricModel, pose, shape=None, transl=None) -> 
     to ``pose``: ``G(θ)·G(θ_c)^-1``, so ``x_posed = Σ_b W_xb · T_b · x_canonical`` for any point
     ``x_canonical`` skinned with weights ``W`` (e.g. transferred from the template).
 
+    The one source of these transforms: the avatar's posing, motion driving and the benchmark
+    generator (:func:`havefun.geometry.pose_mesh`) all take them from here.
+
     Args:
-        model: a :class:`ParametricModel`.
+        model: a :class:`ParametricModel`, or any model with its ``canonical_pose()`` and
+            ``relative_transforms()`` (e.g. the geometry tests' synthetic limb).
         pose: float [B, J, 3] target pose; shape: [S] or [B, S]; transl: [3] or [B, 3].
     """
-    if not isinstance(model, ParametricModel):
-        raise TypeError(f"canonical_to_pose(): model must be a ParametricModel, got {type(model).__name__}")
+    if not all(callable(getattr(model, m, None)) for m in ("canonical_pose", "relative_transforms")):
+        raise TypeError(f"canonical_to_pose(): model must be a ParametricModel (canonical_pose(), relative_transforms()), got {type(model).__name__}")
     canon = model.canonical_pose()[None]
     return model.relative_transforms(canon, pose, shape=shape, transl_to=transl)

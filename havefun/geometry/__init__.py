@@ -24,7 +24,6 @@ from .regularizers import laplacian_normal_loss, sdf_reg_loss, uniform_laplacian
 from .sdf import TemplateMesh, mesh_sdf, mesh_sdf_ref
 from .skinning import (
     canonical_bone_transforms,
-    canonical_to_pose_transforms,
     closest_faces,
     lbs,
     transfer_skinning,
@@ -50,7 +49,6 @@ __all__ = [
     "mesh_sdf",
     "mesh_sdf_ref",
     "canonical_bone_transforms",
-    "canonical_to_pose_transforms",
     "closest_faces",
     "lbs",
     "transfer_skinning",

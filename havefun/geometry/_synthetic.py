@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
+from havefun.body.base import relative_transforms
+
 __all__ = ["capsule_mesh", "icosphere", "SyntheticLimbModel", "ModelOutput"]
 
 
@@ -155,6 +157,12 @@ class SyntheticLimbModel(torch.nn.Module):
     def template(self, shape=None):
         out = self.forward(self.canonical_pose()[None], shape=shape)
         return out.vertices[0], self.faces
+
+    def relative_transforms(self, pose_from, pose_to, shape=None, transl_from=None, transl_to=None) -> torch.Tensor:
+        """``G(θ_to)·G(θ_from)^-1`` [B, J, 4, 4] (as :meth:`havefun.body.ParametricModel.relative_transforms`)."""
+        t_from = self.forward(pose_from, shape=shape, transl=transl_from).bone_transforms
+        t_to = self.forward(pose_to, shape=shape, transl=transl_to).bone_transforms
+        return relative_transforms(t_from, t_to)
 
     def forward(self, pose, shape=None, expression=None, transl=None) -> ModelOutput:
         b = pose.shape[0]

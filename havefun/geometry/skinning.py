@@ -5,15 +5,19 @@
   barycentrics in its triangle (Eq. 7). The closest-point query runs in a Warp kernel on the BVH of
   the template (built once per device by :class:`TemplateMesh`), on the device of the mesh: no host
   round trip, recomputed whenever the mesh changes.
-* :func:`lbs`: linear blend skinning, ``ṽ = Σ_b W_vb T_b (v + E_v ψ)`` (Eq. 8), with one matmul
-  ``W @ T`` blending the bone matrices per vertex.
-* :func:`canonical_to_pose_transforms`: ``T_b = G_b(θ) G_b(θ_c)^-1`` from any parametric model's
-  ``forward`` (``θ_c`` its canonical pose), mapping canonical-space points to pose ``θ``.
+* :func:`lbs`: linear blend skinning, ``ṽ = Σ_b W_vb T_b (v + E_v ψ)`` (Eq. 8), checked, with the
+  expression term and an exact un-pose/re-pose mode, over the one LBS formula
+  (:func:`havefun.body.linear_blend_skinning`, one matmul ``W @ T`` blending the bone matrices
+  per vertex, which the body models' own forward uses too). The bone transforms
+  ``T_b = G_b(θ) G_b(θ_c)^-1`` come from :func:`havefun.body.canonical_to_pose`.
+* :func:`canonical_bone_transforms`: ``G(θ_c)G(0)^-1`` for the exact mode.
 """
 
 from __future__ import annotations
 
 import torch
+
+from havefun.body.base import linear_blend_skinning
 
 from .._warp import arr, device_of, launch, stream_of, to_wp, wp
 from ._skinning_wp import _bary_interp_kernel, _bary_interp_rows_kernel, _closest_face_kernel
@@ -26,7 +30,6 @@ __all__ = [
     "closest_faces",
     "barycentric_interpolate",
     "lbs",
-    "canonical_to_pose_transforms",
     "canonical_bone_transforms",
 ]
 
@@ -190,7 +193,7 @@ def lbs(verts, W, transforms, E=None, expression=None, *, canonical_transforms=N
         verts: float ``[Vm, 3]`` or ``[B, Vm, 3]`` canonical-space vertices (differentiable).
         W: float ``[Vm, J]`` skinning weights.
         transforms: float ``[B, J, 4, 4]`` bone transforms (differentiable), e.g. from
-            :func:`canonical_to_pose_transforms`; the bottom row is ignored (affine).
+            :func:`havefun.body.canonical_to_pose`; the bottom row is ignored (affine).
         E: optional float ``[Vm, 3, K]`` blendshapes; expression: optional ``[B, K]`` coefficients ψ.
         canonical_transforms: optional ``[B or 1, J, 4, 4]``, see above.
     Returns:
@@ -237,8 +240,7 @@ def lbs(verts, W, transforms, E=None, expression=None, *, canonical_transforms=N
         v = torch.linalg.solve(mc[..., :3], (v - mc[..., 3])[..., None]).squeeze(-1)  # to the rest pose
     if offset is not None:
         v = v + offset  # blendshapes: in the canonical space, or in the rest space (exact mode)
-    a = blend(transforms)  # [B, Vm, 3, 4]
-    return torch.einsum("bvij,bvj->bvi", a[..., :3], v.expand(b, vm, 3)) + a[..., 3]
+    return linear_blend_skinning(v, w, transforms.to(dtype))
 
 
 def _forward_transforms(model, pose, shape, **kwargs):
@@ -257,25 +259,3 @@ def canonical_bone_transforms(model, shape=None, batch: int = 1) -> torch.Tensor
     if not isinstance(pose_c, torch.Tensor) or pose_c.ndim != 2 or pose_c.shape[1] != 3:
         raise ValueError(f"canonical_bone_transforms(): model.canonical_pose() must be [J, 3], got {_desc(pose_c)}")
     return _forward_transforms(model, pose_c[None].expand(batch, -1, -1), shape)
-
-
-def canonical_to_pose_transforms(model, pose: torch.Tensor, shape=None, **forward_kwargs) -> torch.Tensor:
-    """Per-bone transforms mapping canonical-space points to pose ``θ``: ``G_b(θ) G_b(θ_c)^-1``.
-
-    Uses only ``model.forward`` (``bone_transforms`` = ``G(θ)G(0)^-1``) and
-    ``model.canonical_pose()``, so it works with any parametric-model backend. Differentiable
-    w.r.t. ``pose`` (and ``shape``).
-
-    Args:
-        model: a parametric model (``havefun.body`` interface).
-        pose: float ``[B, J, 3]`` axis-angle per bone.
-        shape: optional shape coefficients passed to ``model.forward``.
-        **forward_kwargs: passed to the posed ``model.forward`` call only (e.g. ``transl=``).
-    Returns:
-        ``[B, J, 4, 4]``.
-    """
-    if not isinstance(pose, torch.Tensor) or pose.ndim != 3 or pose.shape[-1] != 3:
-        raise ValueError(f"canonical_to_pose_transforms(): pose must be a float tensor [B, J, 3], got {_desc(pose)}")
-    posed = _forward_transforms(model, pose, shape, **forward_kwargs)
-    canon = canonical_bone_transforms(model, shape=shape, batch=pose.shape[0]).to(posed)
-    return posed @ torch.linalg.inv(canon)

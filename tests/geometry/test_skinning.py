@@ -2,11 +2,11 @@ import pytest
 import torch
 
 from geom_helpers import DEVICES
+from havefun.body import canonical_to_pose
 from havefun.geometry import (
     DMTet,
     TemplateMesh,
     canonical_bone_transforms,
-    canonical_to_pose_transforms,
     closest_faces,
     lbs,
     mesh_sdf,
@@ -109,9 +109,9 @@ def test_exact_mode_reproduces_model_and_transforms(device, limb):
               canonical_transforms=canonical_bone_transforms(model))
     torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
     # canonical pose -> identity transforms; gradient reaches the pose
-    T_c = canonical_to_pose_transforms(model, model.canonical_pose()[None])
+    T_c = canonical_to_pose(model, model.canonical_pose()[None])
     torch.testing.assert_close(T_c, torch.eye(4, device=device).expand_as(T_c), atol=1e-6, rtol=0)
-    T = canonical_to_pose_transforms(model, pose)
+    T = canonical_to_pose(model, pose)
     lbs(tv, model.skin_weights, T).square().sum().backward()
     assert pose.grad is not None and float(pose.grad.abs().sum()) > 0
 
@@ -137,7 +137,7 @@ def _drive_and_compare(model, grid, pose, device, expression=None, exact=True):
         T = model.forward(pose).bone_transforms
         posed = lbs(mesh.verts, W, T, E, expression, canonical_transforms=canonical_bone_transforms(model))
     else:
-        posed = lbs(mesh.verts, W, canonical_to_pose_transforms(model, pose), E, expression)
+        posed = lbs(mesh.verts, W, canonical_to_pose(model, pose), E, expression)
     ref = model.forward(pose, expression=expression).vertices
     faces = model.faces.to(device)
     stats = []
@@ -215,7 +215,37 @@ def test_errors(limb):
         lbs(torch.zeros(4, 3), torch.zeros(4, 3), T, E=torch.zeros(4, 3, 2))
     with pytest.raises(ValueError, match=r"lbs\(\): expression must be a float tensor of shape \[B=1, K=2\]"):
         lbs(torch.zeros(4, 3), torch.zeros(4, 3), T, torch.zeros(4, 3, 2), torch.zeros(1, 3))
-    with pytest.raises(ValueError, match=r"canonical_to_pose_transforms\(\): pose must be a float tensor \[B, J, 3\]"):
-        canonical_to_pose_transforms(limb, torch.zeros(3, 3))
+    with pytest.raises(TypeError, match=r"canonical_to_pose\(\): model must be a ParametricModel"):
+        canonical_to_pose(tm, torch.zeros(1, 3, 3))
     with pytest.raises(ValueError, match=r"closest_faces\(\): points must be a float tensor of shape \[N, 3\]"):
         closest_faces(torch.zeros(3, dtype=torch.int64), tm)
+
+
+def _lbs_einsum_old(verts, W, T, offset=None):
+    """lbs() as it computed the product before it went through body.linear_blend_skinning."""
+    b, j = T.shape[:2]
+    v = verts if verts.ndim == 3 else verts[None]
+    if offset is not None:
+        v = v + offset
+    a = torch.matmul(W, T[..., :3, :].reshape(b, j, 12)).reshape(b, W.shape[0], 3, 4)
+    return torch.einsum("bvij,bvj->bvi", a[..., :3], v.expand(b, W.shape[0], 3)) + a[..., 3]
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_one_lbs_formula_equals_the_old_product(device, limb):
+    """lbs() and the body models' forward share body.linear_blend_skinning; on random inputs it
+    equals the einsum lbs() used before (batch 1 and B vertices, with and without expressions)."""
+    from havefun.body import linear_blend_skinning
+
+    gen = torch.Generator().manual_seed(7)
+    V, J, B, K = 500, 5, 3, 2
+    W = torch.softmax(torch.randn(V, J, generator=gen), -1).to(device)
+    T = torch.randn(B, J, 4, 4, generator=gen).to(device)
+    E = torch.randn(V, 3, K, generator=gen).to(device)
+    psi = torch.randn(B, K, generator=gen).to(device)
+    for verts in (torch.randn(V, 3, generator=gen).to(device), torch.randn(B, V, 3, generator=gen).to(device)):
+        torch.testing.assert_close(lbs(verts, W, T), _lbs_einsum_old(verts, W, T), atol=1e-6, rtol=0)
+        torch.testing.assert_close(lbs(verts, W, T, E, psi), _lbs_einsum_old(verts, W, T, torch.einsum("vck,bk->bvc", E, psi)),
+                                   atol=1e-6, rtol=0)
+        v = verts if verts.ndim == 3 else verts[None]
+        torch.testing.assert_close(lbs(verts, W, T), linear_blend_skinning(v, W, T), atol=0, rtol=0)
