@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import roma
 import torch
 
 from havefun.body.base import relative_transforms
@@ -81,19 +82,6 @@ def icosphere(subdivisions: int = 2, radius: float = 1.0):
     vt = torch.tensor(verts, dtype=torch.float64)
     vt = vt / vt.norm(dim=-1, keepdim=True) * radius
     return vt.to(torch.float32), torch.tensor(faces, dtype=torch.int64)
-
-
-def _axis_angle_to_matrix(aa: torch.Tensor) -> torch.Tensor:
-    """Rodrigues, ``[..., 3] -> [..., 3, 3]`` (differentiable, safe at 0)."""
-    theta2 = (aa * aa).sum(-1, keepdim=True)
-    theta = torch.sqrt(theta2 + 1e-20)
-    k = aa / theta
-    kx, ky, kz = k.unbind(-1)
-    zero = torch.zeros_like(kx)
-    kmat = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], -1).reshape(aa.shape[:-1] + (3, 3))
-    s, c = torch.sin(theta)[..., None], torch.cos(theta)[..., None]
-    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand(kmat.shape)
-    return eye + s * kmat + (1 - c) * (kmat @ kmat)
 
 
 @dataclass
@@ -167,7 +155,7 @@ class SyntheticLimbModel(torch.nn.Module):
     def forward(self, pose, shape=None, expression=None, transl=None) -> ModelOutput:
         b = pose.shape[0]
         dtype = pose.dtype
-        rot = _axis_angle_to_matrix(pose)  # [B, J, 3, 3]
+        rot = roma.rotvec_to_rotmat(pose)  # [B, J, 3, 3]
         joints = self.joints.to(dtype)
         g = []
         for j in range(self.num_bones):

@@ -2,7 +2,9 @@
 
 Conventions (docs/conventions.md): rotations act on column vectors, axis-angle vectors have the
 angle (radians) as their norm, quaternions are ``(x, y, z, w)`` (roma's order, and glTF's).
-Everything is plain torch, batched over leading dimensions, in the dtype of the input (use float64
+The conversions are roma's (checked arguments, and the canonical hemisphere below, added here);
+slerp with per-element parameters, the sign helpers and :func:`align_vectors` are written here
+(roma has no equivalent). Batched over leading dimensions, in the dtype of the input (use float64
 where accuracy matters, e.g. when composing many rotations of a mocap skeleton).
 
 Quaternions returned by :func:`rotvec_to_quat` and :func:`matrix_to_quat` are canonical (``w >= 0``),
@@ -11,8 +13,7 @@ so :func:`quat_to_rotvec` of them gives angles in ``[0, π]``.
 
 from __future__ import annotations
 
-import math
-
+import roma
 import torch
 
 __all__ = [
@@ -40,14 +41,9 @@ def _check_last(fn: str, name: str, x, size: int) -> None:
 
 def rotvec_to_quat(rotvec: torch.Tensor) -> torch.Tensor:
     """Axis-angle ``[..., 3]`` (radians) to unit quaternions ``[..., 4]`` (x, y, z, w), ``w >= 0``
-    for angles ≤ π. Smooth at zero (Taylor expansion of ``sin(θ/2)/θ``)."""
+    for angles ≤ π (``roma.rotvec_to_unitquat``)."""
     _check_last("rotvec_to_quat()", "rotvec", rotvec, 3)
-    theta = rotvec.norm(dim=-1, keepdim=True)
-    small = theta < 1e-4
-    t2 = theta * theta
-    # sin(θ/2)/θ, Taylor near 0: 1/2 - θ²/48
-    k = torch.where(small, 0.5 - t2 / 48.0, torch.sin(0.5 * theta) / torch.where(small, torch.ones_like(theta), theta))
-    return torch.cat([rotvec * k, torch.cos(0.5 * theta)], dim=-1)
+    return roma.rotvec_to_unitquat(rotvec)
 
 
 def quat_canonical(q: torch.Tensor) -> torch.Tensor:
@@ -57,90 +53,54 @@ def quat_canonical(q: torch.Tensor) -> torch.Tensor:
 
 
 def quat_to_rotvec(q: torch.Tensor) -> torch.Tensor:
-    """Unit quaternions ``[..., 4]`` (x, y, z, w) to axis-angle ``[..., 3]`` with angle in ``[0, π]``."""
+    """Quaternions ``[..., 4]`` (x, y, z, w; normalised here) to axis-angle ``[..., 3]`` with angle in
+    ``[0, π]`` (``roma.unitquat_to_rotvec``, shortest arc)."""
     _check_last("quat_to_rotvec()", "q", q, 4)
-    q = quat_canonical(q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12))
-    xyz, w = q[..., :3], q[..., 3:4]
-    s = xyz.norm(dim=-1, keepdim=True)
-    theta = 2.0 * torch.atan2(s, w)
-    small = s < 1e-6
-    # θ / sin(θ/2), Taylor near 0: 2 + θ²/12 (with θ ≈ 2 s / w)
-    k = torch.where(small, 2.0 / w.clamp_min(1e-12), theta / torch.where(small, torch.ones_like(s), s))
-    return xyz * k
+    return roma.unitquat_to_rotvec(q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12), shortest_arc=True)
 
 
 def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """Unit quaternions ``[..., 4]`` (x, y, z, w) to rotation matrices ``[..., 3, 3]``."""
+    """Quaternions ``[..., 4]`` (x, y, z, w; normalised here) to rotation matrices ``[..., 3, 3]``
+    (``roma.unitquat_to_rotmat``)."""
     _check_last("quat_to_matrix()", "q", q, 4)
-    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    x, y, z, w = q.unbind(-1)
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    rows = [
-        torch.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)], -1),
-        torch.stack([2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)], -1),
-        torch.stack([2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)], -1),
-    ]
-    return torch.stack(rows, -2)
+    return roma.unitquat_to_rotmat(q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12))
 
 
 def matrix_to_quat(R: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices ``[..., 3, 3]`` to canonical unit quaternions ``[..., 4]`` (x, y, z, w), ``w >= 0``.
-
-    Shepperd's method (the numerically best of the four branches per matrix).
-    """
+    """Rotation matrices ``[..., 3, 3]`` to canonical unit quaternions ``[..., 4]`` (x, y, z, w), ``w >= 0``
+    (``roma.rotmat_to_unitquat``, numerically robust near π)."""
     if not isinstance(R, torch.Tensor) or R.ndim < 2 or R.shape[-2:] != (3, 3) or not R.is_floating_point():
         got = f"{R.dtype} {tuple(R.shape)}" if isinstance(R, torch.Tensor) else type(R).__name__
         raise ValueError(f"matrix_to_quat(): R must be a float tensor of shape [..., 3, 3], got {got}")
-    m = R
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = torch.stack(
-        [
-            torch.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1], 1 + tr], -1),
-            torch.stack([1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2], m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] - m[..., 1, 2]], -1),
-            torch.stack([m[..., 0, 1] + m[..., 1, 0], 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1], m[..., 0, 2] - m[..., 2, 0]], -1),
-            torch.stack([m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2], m[..., 1, 0] - m[..., 0, 1]], -1),
-        ],
-        -2,
-    )  # [..., 4 candidates, 4]
-    diag = torch.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
-    best = diag.argmax(-1)
-    q = torch.gather(cands, -2, best[..., None, None].expand(*best.shape, 1, 4))[..., 0, :]
-    return quat_canonical(q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12))
+    return quat_canonical(roma.rotmat_to_unitquat(R))
 
 
 def rotvec_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
-    """Axis-angle ``[..., 3]`` to rotation matrices ``[..., 3, 3]`` (via the quaternion, smooth at 0)."""
-    return quat_to_matrix(rotvec_to_quat(rotvec))
+    """Axis-angle ``[..., 3]`` to rotation matrices ``[..., 3, 3]`` (``roma.rotvec_to_rotmat``)."""
+    _check_last("rotvec_to_matrix()", "rotvec", rotvec, 3)
+    return roma.rotvec_to_rotmat(rotvec)
 
 
 def matrix_to_rotvec(R: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices ``[..., 3, 3]`` to axis-angle ``[..., 3]``, angle in ``[0, π]``."""
-    return quat_to_rotvec(matrix_to_quat(R))
+    """Rotation matrices ``[..., 3, 3]`` to axis-angle ``[..., 3]``, angle in ``[0, π]`` (``roma.rotmat_to_rotvec``)."""
+    if not isinstance(R, torch.Tensor) or R.ndim < 2 or R.shape[-2:] != (3, 3) or not R.is_floating_point():
+        got = f"{R.dtype} {tuple(R.shape)}" if isinstance(R, torch.Tensor) else type(R).__name__
+        raise ValueError(f"matrix_to_rotvec(): R must be a float tensor of shape [..., 3, 3], got {got}")
+    return roma.rotmat_to_rotvec(R)
 
 
 def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product ``a ⊗ b`` of quaternions ``[..., 4]`` (x, y, z, w): the rotation ``b`` then ``a``."""
+    """Hamilton product ``a ⊗ b`` of quaternions ``[..., 4]`` (x, y, z, w): the rotation ``b`` then ``a``
+    (``roma.quat_product``)."""
     _check_last("quat_multiply()", "a", a, 4)
     _check_last("quat_multiply()", "b", b, 4)
-    ax, ay, az, aw = a.unbind(-1)
-    bx, by, bz, bw = b.unbind(-1)
-    return torch.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        -1,
-    )
+    return roma.quat_product(a, b)
 
 
 def quat_conjugate(q: torch.Tensor) -> torch.Tensor:
-    """Conjugate (= inverse for unit quaternions) of ``q [..., 4]``."""
+    """Conjugate (= inverse for unit quaternions) of ``q [..., 4]`` (``roma.quat_conjugation``)."""
     _check_last("quat_conjugate()", "q", q, 4)
-    return torch.cat([-q[..., :3], q[..., 3:]], -1)
+    return roma.quat_conjugation(q)
 
 
 def quat_continuous(q: torch.Tensor, dim: int = 0) -> torch.Tensor:
@@ -189,20 +149,6 @@ def slerp(q0: torch.Tensor, q1: torch.Tensor, u, shortest: bool = True) -> torch
     return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
 
-def _axis_matrix(axis: str, angle: torch.Tensor) -> torch.Tensor:
-    c, s = torch.cos(angle), torch.sin(angle)
-    o, z = torch.ones_like(angle), torch.zeros_like(angle)
-    if axis == "X":
-        rows = [[o, z, z], [z, c, -s], [z, s, c]]
-    elif axis == "Y":
-        rows = [[c, z, s], [z, o, z], [-s, z, c]]
-    elif axis == "Z":
-        rows = [[c, -s, z], [s, c, z], [z, z, o]]
-    else:
-        raise ValueError(f"euler_to_matrix(): axes must be letters of 'XYZ', got {axis!r}")
-    return torch.stack([torch.stack(r, -1) for r in rows], -2)
-
-
 def euler_to_matrix(angles: torch.Tensor, order: str, degrees: bool = False) -> torch.Tensor:
     """Intrinsic Euler angles to matrices: ``R = R_{order[0]}(a_0) R_{order[1]}(a_1) ...``.
 
@@ -220,13 +166,7 @@ def euler_to_matrix(angles: torch.Tensor, order: str, degrees: bool = False) -> 
     if not 1 <= len(order) <= 3 or any(a not in "XYZ" for a in order):
         raise ValueError(f"euler_to_matrix(): order must be 1 to 3 letters of 'XYZ', got {order!r}")
     _check_last("euler_to_matrix()", "angles", angles, len(order))
-    if degrees:
-        angles = angles * (math.pi / 180.0)
-    R = None
-    for i, axis in enumerate(order):
-        Ri = _axis_matrix(axis, angles[..., i])
-        R = Ri if R is None else R @ Ri
-    return R
+    return roma.euler_to_rotmat(order, angles, degrees=degrees)  # upper case: intrinsic
 
 
 def align_vectors(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
