@@ -617,7 +617,7 @@ def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):
 
     # a missing or unreadable prior raises FileNotFoundError / ValueError naming the file and the
     # train_prior command for this kind (the app prints it as one line)
-    return SDSDriver(cfg, tgt, device)
+    return SDSDriver(cfg.guidance, tgt, device, shots=cfg.data.shots, lambda_sds=cfg.loss.lambda_sds, kind=cfg.kind)
 
 
 def _write_losses(path: Path, rows: list[dict]) -> None:

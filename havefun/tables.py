@@ -35,6 +35,8 @@ from typing import Optional
 
 from omegaconf import MISSING
 
+from havefun.variants import ABLATIONS, parse_variant
+
 __all__ = ["TablesConfig", "PAPER", "TABLES", "METRICS", "make_table", "make_tables", "paired", "t975", "reading", "main"]
 
 # The paper's figures: (PSNR, SSIM, LPIPS) keyed as our rows are.
@@ -51,7 +53,7 @@ PAPER = {
         ("hand", "selfrecon", 4): (21.3, 0.924, 0.090),
         ("hand", "selfrecon", 8): (21.7, 0.928, 0.087),
     },
-    # variant names as the workflow writes them (rules/common.smk: variant_overrides)
+    # the rows' labels of havefun.variants.ABLATIONS
     "ablation_sds": {  # 4-shot FS-XHumans
         "sds0": (24.54, 0.9522, 0.0379),
         "sds0.01": (25.64, 0.9627, 0.0347),
@@ -201,10 +203,7 @@ def _get(m: dict, path: tuple):
 
 
 def _seed_of(variant: str) -> int:
-    for tok in str(variant).split("_"):
-        if tok.startswith("seed") and tok[4:].isdigit():
-            return int(tok[4:])
-    return 0
+    return parse_variant(variant, strict=False).seed
 
 
 def _load(paths: list[str]) -> list[dict]:
@@ -232,21 +231,12 @@ def _load(paths: list[str]) -> list[dict]:
     return rows
 
 
-# per table, run variants that stand for a paper row under another name (the paper's defaults)
-ALIASES = {
-    "ablation_normal_depth": {"base": "normal_depth"},
-    "ablation_sds": {"base": "sds0"},
-    "ablation_hand": {"base": "sds0_lap1", "sds0.01": "sds0.01_lap1", "sds0.05": "sds0.05_lap1", "sds1": "sds1_lap1"},
-    "sds_8shot": {"base": "sds0"},
-}
-# per ablation table, the row every other row is compared with (paired over subjects)
-REFERENCE = {
-    "ablation_normal_depth": "normal_depth",
-    "ablation_sds": "sds0",
-    "ablation_hand": "sds0_lap1",
-    "sds_8shot": "sds0",
-}
-INPUT_ROWS = {"base": "estimated inputs (default)", "oracle": "oracle inputs"}
+# per ablation table (havefun.variants.ABLATIONS), the run variants that stand for a row under
+# another name (the paper's defaults: "base" is the paper's "sds0"), and the row every other row is
+# compared with (paired over subjects); ablation_inputs' rows are per kind (INPUT_ROWS)
+ALIASES = {t: {r.variant.name: r.label for r in a.rows if r.variant.name != r.label} for t, a in ABLATIONS.items() if t != "ablation_inputs"}
+REFERENCE = {t: a.reference.label for t, a in ABLATIONS.items() if t != "ablation_inputs"}
+INPUT_ROWS = {r.variant.name: r.label for r in ABLATIONS["ablation_inputs"].rows}
 
 
 def _family(r: dict) -> str:

@@ -26,7 +26,7 @@ rule animate_avatar:
         run_dir=lambda w, input: os.path.dirname(input.avatar),
         out_dir=lambda w, output: os.path.dirname(output.summary),
         device=config.get("device", "auto"),
-        overrides=lambda w: " ".join(f"'{o}'" for o in config.get("animate_overrides", [])),
+        overrides=lambda w: shell_quote(config.get("animate_overrides", [])),
     resources:
         gpu=stage_gpus("animate"),
         mem_mb=stage_mem_mb("animate"),

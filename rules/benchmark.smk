@@ -17,7 +17,7 @@ rule generate_subject:
         index=lambda w: subject_index(w.subject),
         split=lambda w: w.subject.split("_")[1],
         b=generation_settings(),
-        models=quoted(model_overrides()),
+        models=shell_quote(model_overrides()),
     resources:
         mem_mb=stage_mem_mb("generate"),
         runtime=stage_runtime("generate"),
@@ -45,7 +45,7 @@ rule generate_oracle_subject:
         index=lambda w: subject_index(w.subject),
         split=lambda w: w.subject.split("_")[1],
         b=generation_settings(noise=False),
-        models=quoted(model_overrides()),
+        models=shell_quote(model_overrides()),
     resources:
         mem_mb=stage_mem_mb("generate"),
         runtime=stage_runtime("generate"),

@@ -1,17 +1,17 @@
 # Helpers of the workflow: functions only (no rules). See workflow/Snakefile.
+import functools
 import os
+
+from havefun.variants import ABLATIONS, MAX_SHOTS, comparison_variant, parse_variant, shell_quote
 
 
 wildcard_constraints:
     subject=r"(body|hand)_(eval|val|prior)_\d{3}",
     kind=r"body|hand",
     method=r"havefun|template|static",
-    shots=r"[1-8]",
+    shots=f"[1-{MAX_SHOTS}]",
     variant=r"[A-Za-z0-9_.]+",
     album=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
-
-
-PAPER_SDS = {2: 0.05, 4: 0.01, 8: 0.01}
 
 
 def split():
@@ -56,47 +56,14 @@ def subject_index(subject):
     return int(subject.split("_")[-1])
 
 
-# Variant names: a base setting ("base" | "normal_depth" | "normal" | "depth" | "none"), then tokens
-# joined by "_": sds<λ> (λ_sds), lap<λ> (λ_lap), seed<N> (optim.seed), oracle (noise-free estimator
-# inputs: the subject generated at noise level 0). Tokens equal to a default are left out.
-BASE_SETTINGS = {
-    "base": [],
-    "normal_depth": [],
-    "normal": ["loss.depth=0"],
-    "depth": ["loss.normal=0"],
-    "none": ["loss.normal=0", "loss.depth=0"],
-}
+# Variant names (havefun/variants.py): the run's settings beyond subject, method and shots (λ_sds,
+# λ_lap, the normal/depth losses, optim.seed, oracle inputs); one parser, each name parsed once.
+_variant = functools.lru_cache(maxsize=None)(parse_variant)
 
 
-def variant_tokens(variant):
-    """(base-setting overrides, the other tokens) of a variant name."""
-    for base, ov in BASE_SETTINGS.items():
-        if variant == base or variant.startswith(base + "_"):
-            rest = variant[len(base) + 1:]
-            return list(ov), [t for t in rest.split("_") if t]
-    return [], [t for t in variant.split("_") if t]
-
-
-def variant_overrides(variant):
-    """Hydra overrides of a variant name (see BASE_SETTINGS above)."""
-    out, tokens = variant_tokens(variant)
-    for tok in tokens:
-        if tok.startswith("sds"):
-            out.append(f"loss.lambda_sds={float(tok[3:])}")
-        elif tok.startswith("lap"):
-            out.append(f"loss.lap={float(tok[3:])}")
-        elif tok.startswith("seed") and tok[4:].isdigit():
-            out.append(f"optim.seed={int(tok[4:])}")
-        elif tok == "oracle":
-            pass  # an input, not an override: the noise-free subject (benchmark_dir)
-        else:
-            raise ValueError(f"unknown variant token {tok!r} in {variant!r}")
-    return out
-
-
-def variant_oracle(variant):
-    """Whether a variant reconstructs from the noise-free (oracle) estimator inputs."""
-    return "oracle" in variant_tokens(variant)[1]
+def variant_of(wildcards):
+    """The havefun.variants.Variant of a job's ``{variant}`` (a ValueError for a name not canonical)."""
+    return _variant(wildcards.variant)
 
 
 def benchmark_dir(wildcards):
@@ -105,7 +72,7 @@ def benchmark_dir(wildcards):
     (same photos and evaluation views, exact masks, normals, metric depth, pose and shape). Every
     run is evaluated on results/benchmark/{subject}'s evaluation views, the exact truth at any
     noise level."""
-    if variant_oracle(wildcards.variant):
+    if variant_of(wildcards).oracle:
         return f"results/benchmark_oracle/{wildcards.subject}"
     return f"results/benchmark/{wildcards.subject}"
 
@@ -117,10 +84,6 @@ def model_overrides():
     if m.get("model_dir"):
         ov.append(f"model_dir={m['model_dir']}")
     return ov
-
-
-def quoted(overrides):
-    return " ".join(f"'{o}'" for o in overrides)
 
 
 def guidance_backend():
@@ -143,18 +106,10 @@ def prior_path(kind):
     return f"results/prior/{kind}/prior.pt"
 
 
-def variant_sds(variant):
-    """λ_sds of a variant name (0 when it has no sds token)."""
-    for tok in variant.split("_"):
-        if tok.startswith("sds"):
-            return float(tok[3:])
-    return 0.0
-
-
 def uses_prior(wildcards):
     """Whether a run distils the view-conditioned prior: HaveFun with a variant of λ_sds > 0. Every
     other run is the same whatever the guidance config says, so its artifact is shared."""
-    if wildcards.method != "havefun" or variant_sds(wildcards.variant) <= 0:
+    if wildcards.method != "havefun" or not variant_of(wildcards).guided:
         return False
     if not guidance_on():
         raise ValueError(
@@ -179,10 +134,10 @@ def reconstruct_overrides(wildcards):
         ov += [f"guidance={guidance_backend()}", f"guidance.checkpoint={prior_path(kind)}"]
     if config.get("iterations"):
         ov.append(f"optim.iterations={int(config['iterations'])}")
-    ov += variant_overrides(wildcards.variant)
+    ov += variant_of(wildcards).overrides
     ov += model_overrides()
     ov += list(config.get("reconstruct_overrides", []))
-    return " ".join(f"'{o}'" for o in ov)
+    return shell_quote(ov)
 
 
 def prior_input(wildcards):
@@ -191,18 +146,12 @@ def prior_input(wildcards):
     return []
 
 
-def sds_variant(lam):
-    """The variant name of a λ_sds value: 'base' (no guidance) for 0, else 'sds<λ>'."""
-    return "base" if float(lam) == 0 else f"sds{lam}"
-
-
 def metrics(subject, method, shots, variant="base"):
     return f"results/evaluate/{subject}/{method}/{shots}shot/{variant}/metrics.json"
 
 
-# Variant names are canonical, so that one run serves every table that needs it: "base" is the
-# subject kind's defaults without guidance (hand: λ_lap = 1), "sds<λ>" adds the prior at λ_sds, and
-# tokens equal to a default are left out. havefun/tables.py ALIASES map them back to the paper's rows.
+# Variant names are canonical, so that one run serves every table that needs it (havefun/variants.py;
+# havefun/tables.py names the rows back from the same table, havefun.variants.ABLATIONS).
 def _runs(kinds_subjects, method, shots, variants):
     return [(subj, method, shots, v) for subjs in kinds_subjects for subj in subjs for v in variants]
 
@@ -211,19 +160,11 @@ def comparison_runs():
     out = []
     for k in ("body", "hand"):
         for s in config["shots"]:
-            out += _runs([subjects(k)], "havefun", s, [sds_variant(PAPER_SDS[s]) if guidance_on() else "base"])
+            out += _runs([subjects(k)], "havefun", s, [comparison_variant(s, guidance_on()).name])
         for b in config.get("baselines", []):
             for s in config.get("baseline_shots", [4]):
                 out += _runs([subjects(k)], b, s, ["base"])
     return out
-
-
-def seed_variant(seed, shots):
-    """The comparison's variant at ``shots`` (with guidance: its λ_sds) with ``optim.seed=seed``."""
-    base = sds_variant(PAPER_SDS[int(shots)]) if guidance_on() else "base"
-    if int(seed) == 0:
-        return base
-    return f"seed{int(seed)}" if base == "base" else f"{base}_seed{int(seed)}"
 
 
 def seed_runs():
@@ -234,19 +175,21 @@ def seed_runs():
         return []
     n = config.get("seed_subjects", 1)
     return [r for k in ("body", "hand") for s in config.get("seed_shots", [4])
-            for r in _runs([subjects(k, n)], "havefun", s, [seed_variant(x, s) for x in seeds])]
+            for r in _runs([subjects(k, n)], "havefun", s, [comparison_variant(s, guidance_on()).with_seed(x).name for x in seeds])]
+
+
+def ablation_runs(table):
+    """An ablation table's runs: one per row of havefun.variants.ABLATIONS[table] on the first
+    ``ablation_subjects`` subjects of each of its kinds."""
+    a = ABLATIONS[table]
+    shots = ablation_shots() if a.shots is None else a.shots
+    return _runs([ablation_subjects(k) for k in a.kinds], "havefun", shots, [r.variant.name for r in a.rows])
 
 
 TABLE_RUNS = {
     # table -> list of (subject, method, shots, variant)
     "comparison": comparison_runs,
-    "ablation_sds": lambda: _runs([ablation_subjects("body")], "havefun", 4, [sds_variant(x) for x in ("0", "0.01", "0.05", "1")]),
-    "ablation_hand": lambda: _runs([ablation_subjects("hand")], "havefun", 2, ["base", "sds0.01", "sds0.05", "sds1", "sds0.05_lap0", "sds0.05_lap5"]),
-    # the paper's default (normal + depth on) is the comparison's 4-shot run: "base"
-    "ablation_normal_depth": lambda: _runs([ablation_subjects("body")], "havefun", ablation_shots(), ["base", "normal", "depth", "none"]),
-    # the default (simulated estimator inputs) against the noise-free "oracle inputs"
-    "ablation_inputs": lambda: _runs([ablation_subjects("body"), ablation_subjects("hand")], "havefun", ablation_shots(), ["base", "oracle"]),
-    "sds_8shot": lambda: _runs([ablation_subjects("body")], "havefun", 8, [sds_variant(x) for x in ("0", "0.01", "1")]),
+    **{t: (lambda t=t: ablation_runs(t)) for t in ABLATIONS},
     "seeds": seed_runs,
 }
 
@@ -376,16 +319,12 @@ def photos_targets():
     return out
 
 
-def _quote(ov):
-    return " ".join(f"'{o}'" for o in ov)
-
-
 def photos_preprocess_overrides(wildcards):
     p = config["photos"]
     ov = [f"kind={p['kind']}", f"resolution={p.get('resolution', 512)}", f"require_full_body={str(p.get('require_full_body', True)).lower()}"]
     if p.get("fov_deg") is not None:
         ov.append(f"fov_deg={p['fov_deg']}")
-    return _quote(ov + list(p.get("preprocess_overrides", [])))
+    return shell_quote(ov + list(p.get("preprocess_overrides", [])))
 
 
 def photos_fit_overrides(wildcards):
@@ -393,7 +332,7 @@ def photos_fit_overrides(wildcards):
     ov = [f"kind={p['kind']}", f"device={'cpu' if config.get('device', 'auto') == 'auto' else config['device']}"]
     if p.get("height_m") is not None:
         ov.append(f"height_m={p['height_m']}")
-    return _quote(ov + list(p.get("fit_overrides", [])))
+    return shell_quote(ov + list(p.get("fit_overrides", [])))
 
 
 def photos_reconstruct_overrides(wildcards):
@@ -401,4 +340,4 @@ def photos_reconstruct_overrides(wildcards):
     shots = p.get("shots", 4)
     ov = [f"subject={p['kind']}", f"preset={config['preset']}", f"data.shots={shots}", f"device={config.get('device', 'auto')}",
           "progress=false", "loss.normal=0", "loss.depth=0", "tag=photos"]
-    return _quote(ov + list(config.get("reconstruct_overrides", [])) + list(p.get("reconstruct_overrides", [])))
+    return shell_quote(ov + list(config.get("reconstruct_overrides", [])) + list(p.get("reconstruct_overrides", [])))

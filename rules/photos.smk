@@ -88,7 +88,7 @@ rule animate_photos:
         run_dir=lambda w, input: os.path.dirname(input.avatar),
         out_dir=lambda w, output: os.path.dirname(output.summary),
         device=config.get("device", "auto"),
-        overrides=lambda w: " ".join(f"'{o}'" for o in config.get("animate_overrides", [])),
+        overrides=lambda w: shell_quote(config.get("animate_overrides", [])),
     threads: 1
     conda:
         "../environment.yml"

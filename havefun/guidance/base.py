@@ -33,6 +33,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+# the paper's λ_sds per shot count: one table, beside the workflow's runs (re-exported here)
+from havefun.variants import PAPER_LAMBDA_SDS, default_lambda_sds
+
 __all__ = [
     "ViewConditionedPrior",
     "GuidanceConfig",
@@ -52,7 +55,6 @@ __all__ = [
     "BACKENDS",
 ]
 
-PAPER_LAMBDA_SDS = {2: 0.05, 4: 0.01, 8: 0.01}  # paper Sec. 4.3 "Effect of few-shot guidance"
 WEIGHTINGS = ("sds", "fantasia", "uniform")
 REDUCTIONS = ("mean", "sum")
 BACKENDS = ("none", "zero123", "own")
@@ -93,21 +95,6 @@ class ViewConditionedPrior(Protocol):
 
 
 # ------------------------------------------------------------------------------------------ config
-def default_lambda_sds(n_shots: int) -> float:
-    """The paper's λ_sds for ``n_shots`` training images: 0.05 (2), 0.01 (4), 0.01 (8).
-
-    Other shot counts take the value of the nearest paper setting at or below (1 shot → 0.05,
-    3 → 0.05, 5–7 → 0.01, >8 → 0.01).
-    """
-    if isinstance(n_shots, bool) or not isinstance(n_shots, (int, np.integer)) or n_shots < 1:
-        raise ValueError(f"default_lambda_sds(): n_shots must be a positive int, got {n_shots!r}")
-    n = int(n_shots)
-    if n in PAPER_LAMBDA_SDS:
-        return PAPER_LAMBDA_SDS[n]
-    below = [k for k in PAPER_LAMBDA_SDS if k <= n]
-    return PAPER_LAMBDA_SDS[max(below)] if below else PAPER_LAMBDA_SDS[min(PAPER_LAMBDA_SDS)]
-
-
 @dataclass
 class GuidanceConfig:
     """Few-shot guidance settings (a plain dataclass; Hydra schema ``guidance``).

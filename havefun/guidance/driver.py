@@ -26,7 +26,7 @@ from typing import Optional
 
 import torch
 
-from havefun.guidance.base import GuidanceConfig, default_lambda_sds, make_prior, relative_view, sample_novel_views, to_device_async
+from havefun.guidance.base import GuidanceConfig, make_prior, relative_view, sample_novel_views, to_device_async
 
 __all__ = ["SDSDriver", "reference_views"]
 
@@ -48,15 +48,16 @@ def reference_views(cameras, centres: torch.Tensor) -> torch.Tensor:
 class SDSDriver:
     """Owns the prior, the encoded references and the novel-view sampling of one run."""
 
-    def __init__(self, cfg, tgt: dict, device) -> None:
-        from dataclasses import replace
-
-        g: GuidanceConfig = cfg.guidance
-        self.gcfg = replace(g, lambda_sds=cfg.loss.lambda_sds if cfg.loss.lambda_sds is not None else g.lambda_sds)
+    def __init__(self, guidance: GuidanceConfig, tgt: dict, device, *, shots: int, lambda_sds: Optional[float] = None,
+                 kind: Optional[str] = None) -> None:
+        """``guidance``: the settings; ``tgt``: the run's training batch (``rgb``, ``cameras``, ``mask``...);
+        ``shots``: its image count, for the paper's default λ_sds; ``lambda_sds``: the run's λ_sds
+        (None: ``guidance.lambda_sds``, else the paper's value for ``shots``); ``kind``: body | hand
+        (the own prior's hint when its checkpoint is missing)."""
+        self.gcfg = guidance
         self.device = torch.device(device)
-        self.prior = make_prior(self.gcfg, self.device, kind=getattr(cfg, "kind", None))
-        shots = int(cfg.data.shots)
-        self.lambda_sds = float(self.gcfg.lambda_sds) if self.gcfg.lambda_sds is not None else default_lambda_sds(shots)
+        self.prior = make_prior(self.gcfg, self.device, kind=kind)
+        self.lambda_sds = float(lambda_sds) if lambda_sds is not None else guidance.lambda_for(int(shots))
         if getattr(self.prior, "reframes_reference", False) and tgt.get("mask") is not None:
             self.cond = self.prior.encode_reference(tgt["rgb"], mask=tgt["mask"])  # re-framed as the prior expects
         else:
