@@ -91,8 +91,9 @@ TITLES = {
 }
 
 
-#: the tables make_table knows (PAPER's, and ours without paper figures)
-TABLES = [*PAPER, "ablation_inputs", "seeds"]
+#: the tables make_table knows: the comparison, the ablations of havefun.variants.ABLATIONS, the seeds
+#: (the keys of rules/common.smk's TABLE_RUNS)
+TABLES = ["comparison", *ABLATIONS, "seeds"]
 
 
 @dataclass

@@ -100,3 +100,8 @@ def test_shots_bound_is_one_constant():
 
     walk(schema)
     assert maxima and set(maxima) == {MAX_SHOTS}, maxima
+
+
+def test_the_tables_are_the_workflow_schemas():
+    schema = yaml.safe_load((ROOT / "workflow" / "schemas" / "config.schema.yaml").read_text())
+    assert list(schema["properties"]["tables"]["properties"]) == TABLES
