@@ -67,7 +67,7 @@ def whole_iterations(args, variants: dict) -> None:
     from havefun import reconstruct as R
     from havefun.avatar import Avatar
     from havefun.config import register_configs
-    from havefun.data.loader import load_subject
+    from havefun.data import load_subject
 
     register_configs()
     with initialize_config_dir(version_base="1.3", config_dir=str(Path(__file__).resolve().parents[1] / "configs")):

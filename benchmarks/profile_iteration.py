@@ -151,7 +151,7 @@ def setup(cfg):
     """Everything ``havefun.reconstruct.reconstruct`` builds before its loop (the same calls)."""
     import havefun.reconstruct as R
     from havefun.avatar import Avatar
-    from havefun.data.loader import load_subject
+    from havefun.data import load_subject
     from havefun.losses import Perceptual
 
     device = R.resolve_device(cfg.device)

@@ -93,7 +93,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     import imageio.v3 as iio
 
     from havefun.avatar import Avatar
-    from havefun.data.loader import load_subject
+    from havefun.data import load_subject
     from havefun.io import atomic_dir
     from havefun.metrics import evaluate_views, image_grid, write_metrics_json
     from havefun.reconstruct import resolve_device

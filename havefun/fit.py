@@ -67,7 +67,7 @@ def main() -> None:
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="fit")
     def _app(cfg) -> None:
-        from havefun.data.loader import DatasetError
+        from havefun.data import DatasetError
 
         with one_line_errors("fit", (DatasetError,)):
             run(OmegaConf.to_object(cfg))

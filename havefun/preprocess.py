@@ -64,7 +64,7 @@ def main() -> None:
 
     @hydra.main(version_base="1.3", config_path="../configs", config_name="preprocess")
     def _app(cfg) -> None:
-        from havefun.data.mediapipe_env import MediapipeEnvError
+        from havefun.data.photos.mediapipe_env import MediapipeEnvError
 
         with one_line_errors("preprocess", (MediapipeEnvError,)):
             run(OmegaConf.to_object(cfg))

@@ -286,7 +286,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     from omegaconf import OmegaConf
 
     from havefun.avatar import Avatar
-    from havefun.data.loader import DatasetError, load_subject
+    from havefun.data import DatasetError, load_subject
     from havefun.geometry import EmptySurfaceError, laplacian_normal_loss, sdf_reg_loss
     from havefun.io import atomic_path, write_json_atomic
     from havefun.losses import Perceptual

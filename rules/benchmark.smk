@@ -73,4 +73,4 @@ rule contact_sheet:
     conda:
         "../environment.yml"
     shell:
-        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.data.contact_sheet {input.subject} {output} > {log} 2>&1"
+        "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} python -m havefun.data.format.contact_sheet {input.subject} {output} > {log} 2>&1"

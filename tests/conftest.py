@@ -79,14 +79,14 @@ def synthetic_model_dir(tmp_path_factory):
 
 # --------------------------------------------------------------------------- real-photo fixtures
 # (tests/data/test_photos.py, tests/fitting/test_fit.py): the MediaPipe environment is created once
-# (python -m havefun.data.mediapipe_env; cached under HAVEFUN_CACHE_DIR, ~15 s from scratch), and a
+# (python -m havefun.data.photos.mediapipe_env; cached under HAVEFUN_CACHE_DIR, ~15 s from scratch), and a
 # few FS-Anny training renders at 320² are the project's own "photos" with known truth.
 import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")
 def mediapipe_python():
-    from havefun.data.mediapipe_env import ensure_env
+    from havefun.data.photos.mediapipe_env import ensure_env
 
     return ensure_env()
 

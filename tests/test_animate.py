@@ -21,7 +21,7 @@ from havefun.avatar import Avatar  # noqa: E402
 from havefun.body import load_model  # noqa: E402
 from havefun.config import register_configs  # noqa: E402
 from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject  # noqa: E402
-from havefun.data.loader import load_subject  # noqa: E402
+from havefun.data import load_subject  # noqa: E402
 from havefun.render import render_mesh  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -41,7 +41,7 @@ def _cfg(subject, out, kind, *overrides):
 
 
 def test_benchmark_subjects_carry_the_backend_and_fitting_error(subjects, synthetic_model_dir):
-    from havefun.data.loader import load_subject
+    from havefun.data import load_subject
 
     b = load_subject(subjects["body"], splits=("train", "eval"))
     assert b.meta.model == "smplx-neutral" and b.meta.source == "fs-smplx-body" and b.meta.num_joints == 55

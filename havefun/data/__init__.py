@@ -1,8 +1,14 @@
-"""Subject datasets: the on-disk format (``docs/DATA.md``), its atomic writer and its validating loader.
+"""Subject datasets, in three subpackages by concern:
+
+* :mod:`havefun.data.format`: the on-disk format (``docs/DATA.md``), its atomic writer and its
+  validating loader; ``python -m havefun.data.format.validate <subject_dir> [--shots N]`` checks a
+  subject from the shell. Its public names are re-exported here.
+* :mod:`havefun.data.benchmark`: the FS-Anny benchmark generator (identities, poses, rendering).
+* :mod:`havefun.data.photos`: real-photo preprocessing (MediaPipe in its own environment, crops,
+  the keypoint map onto the body model).
 
 Benchmark generation and real-photo preprocessing write subjects with :func:`write_subject`; the
 reconstruction reads them with :func:`load_subject` and stacks frames with :func:`frames_to_batch`.
-``python -m havefun.data.validate <subject_dir> [--shots N]`` checks a subject from the shell.
 """
 
 from havefun.data.format import (
@@ -19,11 +25,15 @@ from havefun.data.format import (
     check_meta,
     decode_normal,
     encode_normal,
+    frames_to_batch,
+    load_frame,
     load_gt_mesh,
+    load_meta,
+    load_subject,
+    read_image,
     write_frame,
     write_subject,
 )
-from havefun.data.loader import frames_to_batch, load_frame, load_meta, load_subject, read_image
 
 __all__ = [
     "FORMAT_VERSION",

@@ -19,6 +19,9 @@ from typing import Callable, Optional
 import numpy as np
 import torch
 
+from havefun.data.benchmark.appearance import dilate_texture, texel_attributes
+from havefun.motion.drive import evaluate_color_fn
+
 __all__ = ["BakedTexture", "uv_atlas", "bake_texture", "resolve_texture"]
 
 
@@ -113,9 +116,6 @@ def bake_texture(
     Returns:
         float32 ``[R, R, 3]`` (row 0 = the top of the image, v = 1).
     """
-    from havefun.data.appearance import dilate_texture, texel_attributes
-    from havefun.motion.drive import evaluate_color_fn
-
     fn = "bake_texture()"
     _check_mesh(fn, verts, faces)
     if not isinstance(uv, torch.Tensor) or uv.ndim != 2 or uv.shape[1] != 2:

@@ -36,6 +36,14 @@ from typing import Optional
 import numpy as np
 import torch
 
+from havefun.body import axis_angle_to_matrix, load_model
+from havefun.data import Frame, SubjectMeta, View, load_subject, write_subject
+from havefun.data.benchmark.poses import _matrix_to_rotvec, _rotvec_to_matrix
+from havefun.data.photos import load_preprocessed
+from havefun.data.photos.keypoints import MIRROR_POSE, keypoint_map
+from havefun.fitting.limits import body_limits, hand_limits, limit_penalty
+from havefun.render import Cameras, antialias, rasterize
+
 __all__ = ["FitConfig", "FitResult", "FitError", "fit_album", "fit_frames", "R0", "silhouette", "project"]
 
 R0 = torch.tensor([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
@@ -113,14 +121,10 @@ class FitResult:
 
 # ------------------------------------------------------------------------------------------- math
 def _rotmat(v: torch.Tensor) -> torch.Tensor:
-    from havefun.body import axis_angle_to_matrix
-
     return axis_angle_to_matrix(v)
 
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
-    from havefun.data.poses import _matrix_to_rotvec
-
     return _matrix_to_rotvec(R)
 
 
@@ -141,8 +145,6 @@ def project(points_bn3: torch.Tensor, K_b33: torch.Tensor, t_b3: torch.Tensor) -
 
 
 def _cameras(K_b33: torch.Tensor, t_b3: torch.Tensor, size: int, res: int):
-    from havefun.render import Cameras
-
     B = K_b33.shape[0]
     w2c = torch.eye(4, device=K_b33.device).repeat(B, 1, 1)
     w2c[:, :3, :3] = R0.to(K_b33)
@@ -154,8 +156,6 @@ def _cameras(K_b33: torch.Tensor, t_b3: torch.Tensor, size: int, res: int):
 def silhouette(verts_bv3: torch.Tensor, faces_i32: torch.Tensor, K_b33: torch.Tensor, t_b3: torch.Tensor, size: int, res: int) -> torch.Tensor:
     """Antialiased silhouettes ``[B, res, res]`` of posed meshes (differentiable w.r.t. the vertices
     and the camera translation), through the project's rasterizer."""
-    from havefun.render import antialias, rasterize
-
     cams = _cameras(K_b33.detach(), t_b3.detach(), size, res)
     # clip coordinates built here so that they are differentiable w.r.t. the translation too
     cam = verts_bv3 @ R0.to(verts_bv3).T + t_b3[:, None]
@@ -184,9 +184,6 @@ def fit_frames(model, images: list[dict], cfg: FitConfig, progress: bool = True)
     Raises:
         FitError: wrong keypoint layout for the model, no usable keypoints in an image.
     """
-    from havefun.fitting.keypoints import MIRROR_POSE, keypoint_map
-    from havefun.fitting.limits import body_limits, hand_limits, limit_penalty
-
     t_start = time.time()
     dev = torch.device(cfg.device)
     torch.manual_seed(cfg.seed)
@@ -405,10 +402,6 @@ def fit_album(preprocessed_dir, out_dir, cfg: Optional[FitConfig] = None, *, eva
     Raises:
         AlbumError / FitError: nothing usable to fit, or a bad input (named).
     """
-    from havefun.body import load_model
-    from havefun.data import Frame, SubjectMeta, View, load_subject, write_subject
-    from havefun.data.photos import load_preprocessed
-
     cfg = cfg or FitConfig()
     pre = load_preprocessed(preprocessed_dir)
     if pre["kind"] != cfg.kind:
@@ -422,8 +415,6 @@ def fit_album(preprocessed_dir, out_dir, cfg: Optional[FitConfig] = None, *, eva
     for i, im in enumerate(images):
         # the viewpoint in the body's own frame (the root rotation undone): polar from its up axis,
         # azimuth from its front, as the benchmarks' views are given
-        from havefun.data.poses import _rotvec_to_matrix
-
         Rr = _rotvec_to_matrix(res.pose[i, 0].astype(np.float64))
         centre = -R0.double().numpy().T @ res.w2c[i, :3, 3].astype(np.float64)
         d = Rr.T @ (centre - root_head)

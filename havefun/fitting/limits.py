@@ -1,7 +1,7 @@
 """Joint limits and the pose prior of the fit (docs/PHOTOS.md, "What is fitted").
 
 Each fitted bone gets a frame built from the rest skeleton itself (as the benchmark's pose sampler
-does, :mod:`havefun.data.poses`): ``d`` the bone's rest direction, ``h = bend_axis(d, t)`` the hinge
+does, :mod:`havefun.data.benchmark.poses`): ``d`` the bone's rest direction, ``h = bend_axis(d, t)`` the hinge
 axis that bends it towards an anatomical direction ``t`` (forwards for a hip or a shoulder, backwards
 for a knee, towards the palm for a finger), and ``n = h × d``. A bone's axis-angle pose ``θ`` (rest
 world axes, the convention of :mod:`havefun.body`) is read in that frame as flexion ``θ·h``, twist
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from havefun.data.poses import bend_axis, bone_direction
+from havefun.data.benchmark.poses import bend_axis, bone_direction
 
 __all__ = ["BoneLimits", "body_limits", "hand_limits", "limit_penalty"]
 

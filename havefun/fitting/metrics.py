@@ -16,13 +16,20 @@ the fitted camera and the benchmark camera are the same physical camera): ``X_ca
 
 Joints: body, the 14 rig joints shoulders, elbows, wrists, hips, knees, ankles (the heads of
 ``upperarm01``, ``lowerarm01``, ``wrist``, ``upperleg01``, ``lowerleg01``, ``foot``), ``neck01`` and
-``head``; hand, the 21 MediaPipe hand points of :func:`havefun.fitting.keypoints.keypoint_map`.
+``head``; hand, the 21 MediaPipe hand points of :func:`havefun.data.photos.keypoints.keypoint_map`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
+
+from havefun.body import load_model
+from havefun.data import load_subject
+from havefun.data.benchmark.poses import _rotvec_to_matrix
+from havefun.data.photos.keypoints import keypoint_map
+from havefun.data.photos.preprocess import _crop
+from havefun.render import Cameras, rasterize
 
 __all__ = ["BODY_EVAL_JOINTS", "fit_errors", "procrustes"]
 
@@ -43,8 +50,6 @@ def procrustes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _points(model, kind, pose, shape, expr):
-    from havefun.fitting.keypoints import keypoint_map
-
     with torch.no_grad():
         out = model(torch.as_tensor(pose)[None].float(), shape=torch.as_tensor(shape)[None].float(),
                     expression=torch.as_tensor(expr)[None].float() if model.num_expr else None)
@@ -65,14 +70,10 @@ def _to_cam(w2c, x):
 
 
 def _rot(v):
-    from havefun.data.poses import _rotvec_to_matrix
-
     return _rotvec_to_matrix(np.asarray(v, np.float64))
 
 
 def _silhouette(model, verts, K, w2c, size):
-    from havefun.render import Cameras, rasterize
-
     cams = Cameras(K=torch.as_tensor(K).float(), w2c=torch.as_tensor(w2c).float(), width=size, height=size, near=0.01, far=100.0)
     clip = cams.project(verts).contiguous()
     rast = rasterize(clip, model.faces.to(torch.int32).contiguous(), (size, size))
@@ -91,10 +92,6 @@ def fit_errors(fitted_dir, truth_dir) -> dict:
     ``train/0003``) and their crop in ``extra.crop``.
     """
     import cv2
-
-    from havefun.body import load_model
-    from havefun.data import load_subject
-    from havefun.data.photos import _crop
 
     fit = load_subject(fitted_dir)
     tru = load_subject(truth_dir, splits=("train",))

@@ -3,8 +3,8 @@
 Backends behind :class:`ViewConditionedPrior`: :class:`~havefun.guidance.zero123.Zero123Prior` (a local
 Zero123 / Zero123-XL checkpoint in the diffusers layout, docs/GUIDANCE.md) and
 :class:`~havefun.guidance.own_prior.OwnPrior` (the project's own prior, trained by
-``python -m havefun.guidance.train_prior``). Backend modules load lazily (``diffusers`` is only
-needed for Zero123).
+``python -m havefun.guidance.train_prior``), loaded by :func:`~havefun.guidance.priors.make_prior`;
+``diffusers`` is only imported when a Zero123 checkpoint loads.
 """
 
 from havefun.guidance.base import (
@@ -15,13 +15,13 @@ from havefun.guidance.base import (
     GuidanceConfig,
     ViewConditionedPrior,
     default_lambda_sds,
-    make_prior,
     relative_view,
     sample_novel_views,
     sample_timesteps,
     score_distillation,
     sds_weight,
 )
+from havefun.guidance.priors import make_prior
 
 __all__ = [
     "ViewConditionedPrior",

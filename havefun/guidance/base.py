@@ -18,7 +18,7 @@ One interface, several backends (as threestudio's guidance modules):
   polar angle from +Z (Blender's up) and ``azimuth = atan2(y, x)``: both are right-handed turns
   about the up axis, so the two conventions agree with no sign flip.
 * :class:`GuidanceConfig`, :func:`default_lambda_sds` (paper: λ_sds = 0.05 / 0.01 / 0.01 for 2 / 4 / 8
-  shots), :func:`sample_novel_views`, :func:`make_prior`.
+  shots), :func:`sample_novel_views`; the backends are loaded by :func:`havefun.guidance.priors.make_prior`.
 
 Images are float ``[N, H, W, 3]`` in ``[0, 1]`` (docs/conventions.md); a prior resizes them to its
 own resolution (differentiably, antialiased when shrinking).
@@ -27,7 +27,7 @@ own resolution (differentiably, antialiased when shrinking).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Protocol, Union, runtime_checkable
+from typing import Any, Callable, Optional, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -50,7 +50,6 @@ __all__ = [
     "autocast_dtype",
     "to_device_async",
     "GraphedForward",
-    "make_prior",
     "WEIGHTINGS",
     "BACKENDS",
 ]
@@ -489,20 +488,16 @@ class GraphedForward:
         return graph, static_in, static_out
 
 
-# ------------------------------------------------------------------------------------------ factory
-def make_prior(cfg: GuidanceConfig, device: Union[str, torch.device] = "cpu", kind: Optional[str] = None) -> Optional[ViewConditionedPrior]:
-    """Load the prior ``cfg`` names on ``device`` (None for ``backend="none"``); ``kind`` (body | hand)
-    makes the messages about a missing own prior name the right training command."""
-    if cfg.backend == "none":
-        return None
-    if cfg.backend == "zero123":
-        from havefun.guidance.zero123 import Zero123Prior
-
-        return Zero123Prior.from_pretrained(cfg.checkpoint, device=device, precision=cfg.precision,
-                                            weighting=cfg.weighting, grad_clip=cfg.grad_clip, cuda_graph=cfg.cuda_graph)
-    if cfg.backend == "own":
-        from havefun.guidance.own_prior import OwnPrior
-
-        return OwnPrior.from_checkpoint(cfg.checkpoint, device=device, kind=kind, precision=cfg.precision,
-                                        weighting=cfg.weighting, grad_clip=cfg.grad_clip, cuda_graph=cfg.cuda_graph)
-    raise ValueError(f"make_prior(): unknown backend {cfg.backend!r}")  # pragma: no cover (validated)
+# ------------------------------------------------------------------------------------------ checks
+def _check_sds_args(render_rgb: torch.Tensor, n_cond: int, delta_view: torch.Tensor, fn: str) -> int:
+    if not isinstance(render_rgb, torch.Tensor) or render_rgb.ndim != 4:
+        raise ValueError(f"{fn}: render_rgb must be [N, H, W, 3], got {getattr(render_rgb, 'shape', type(render_rgb))}")
+    N = render_rgb.shape[0]
+    if n_cond != N:
+        raise ValueError(f"{fn}: cond holds {n_cond} references but render_rgb has {N} images; index cond (cond[idx]) to pair them")
+    if not isinstance(delta_view, torch.Tensor) or delta_view.shape != (N, 4):
+        raise ValueError(f"{fn}: delta_view must be [N={N}, 4] (Δpolar, sin Δaz, cos Δaz, Δradius), got "
+                         f"{tuple(delta_view.shape) if isinstance(delta_view, torch.Tensor) else type(delta_view).__name__}")
+    if delta_view.device.type == "cpu" and not bool(torch.isfinite(delta_view).all()):  # (no device read per step:
+        raise ValueError(f"{fn}: delta_view must be finite")                            # relative_view checks first)
+    return N

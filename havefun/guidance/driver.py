@@ -26,7 +26,9 @@ from typing import Optional
 
 import torch
 
-from havefun.guidance.base import GuidanceConfig, make_prior, relative_view, sample_novel_views, to_device_async
+from havefun.guidance.base import GuidanceConfig, relative_view, sample_novel_views, to_device_async
+from havefun.guidance.priors import make_prior
+from havefun.render import Cameras, cameras_from_spherical
 
 __all__ = ["SDSDriver", "reference_views"]
 
@@ -86,8 +88,6 @@ class SDSDriver:
     def step(self, avatar, mesh, tgt: dict, step: int, total: int, gen: torch.Generator) -> torch.Tensor:
         """``λ_sds · L_sds`` for this iteration (a scalar with the SDS gradient)."""
         from dataclasses import replace
-
-        from havefun.render import Cameras, cameras_from_spherical
 
         if self.lambda_sds == 0.0:
             return torch.zeros((), device=self.device)

@@ -36,7 +36,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from havefun.guidance.base import GraphedForward, autocast_dtype, score_distillation, to_bchw
+from havefun.guidance.base import GraphedForward, _check_sds_args, autocast_dtype, score_distillation, to_bchw
+from havefun.io.atomic import atomic_path
 
 __all__ = [
     "OwnPriorConfig",
@@ -291,8 +292,6 @@ class OwnPriorUNet(nn.Module):
 def save_checkpoint(path: Union[str, Path], net: OwnPriorUNet, ema: Optional[dict] = None,
                     metadata: Optional[dict] = None) -> Path:
     """Write ``net`` (+ EMA weights, + metadata) to ``path`` atomically (temp file + rename)."""
-    from havefun.io.atomic import atomic_path
-
     path = Path(path)
     obj = {
         "format": CHECKPOINT_FORMAT,
@@ -434,8 +433,6 @@ class OwnPrior(nn.Module):
         """Image-space SDS for ``N`` renders ``[N, H, W, 3]`` in ``[0, 1]`` (resized to the prior's
         resolution, mapped to ``[-1, 1]``); one network call of batch ``2N``. See
         :meth:`havefun.guidance.zero123.Zero123Prior.sds` for the arguments and the returned dict."""
-        from havefun.guidance.zero123 import _check_sds_args
-
         _check_sds_args(render_rgb, len(cond), delta_view, "OwnPrior.sds()")
         z = to_bchw(render_rgb.to(self.device), self.resolution, "OwnPrior.sds()")
         return score_distillation(

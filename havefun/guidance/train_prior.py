@@ -5,7 +5,7 @@ a seed range disjoint from the evaluation subjects), rendered with the benchmark
 framing (:func:`havefun.data.benchmark.render_truth`; cameras aimed at the posed subject's box
 centre, at the benchmark distance or farther where it would not fit, Lambertian shading on a white
 background). Each *group* is one identity in one pose — a random pose
-(:func:`~havefun.data.poses.sample_body_pose` / ``sample_hand_pose``) or the canonical pose — seen from
+(:func:`~havefun.data.benchmark.poses.sample_body_pose` / ``sample_hand_pose``) or the canonical pose — seen from
 ``views_per_pose`` random viewpoints (polar in ``polar_range_deg``, azimuth uniform, radius jittered);
 training pairs (reference view, target view, ΔR) are drawn on the fly from within a group, so the two
 images of a pair always show the same pose. The renders are cached to a ``.npz`` keyed by the data
@@ -49,6 +49,20 @@ from havefun.guidance.own_prior import (
     cosine_alphas_cumprod,
     save_checkpoint,
 )
+from havefun.body import load_model
+from havefun.data.benchmark import (
+    BenchmarkConfig,
+    fit_view_cameras,
+    make_identity,
+    posed_vertices,
+    render_truth,
+    subject_seed,
+)
+from havefun.data.benchmark.poses import sample_body_pose, sample_expression, sample_hand_pose
+from havefun.io.atomic import atomic_path, write_json_atomic
+from havefun.io.signals import exit_on_sigterm
+from havefun.metrics import psnr as _psnr, ssim as _ssim
+from havefun.render import cameras_from_spherical
 
 __all__ = [
     "PriorDataConfig",
@@ -233,11 +247,6 @@ PRESETS = ("cpu", "gpu", "test")
 # ------------------------------------------------------------------------------------------ data
 def _render_identity(kind: str, index: int, dcfg: PriorDataConfig) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Groups of one identity: ``images uint8 [G, V, R, R, 3]``, ``views float32 [G, V, 3]``, canonical flags."""
-    from havefun.body import load_model
-    from havefun.data.benchmark import BenchmarkConfig, fit_view_cameras, posed_vertices, make_identity, render_truth, subject_seed
-    from havefun.data.poses import sample_body_pose, sample_expression, sample_hand_pose
-    from havefun.render import cameras_from_spherical
-
     model = load_model(kind)
     seed = subject_seed("prior", index)
     ident = make_identity(model, kind, seed, dcfg.texture_resolution)
@@ -325,8 +334,6 @@ def render_prior_groups(dcfg: PriorDataConfig, workers: int = 0, progress: bool 
 
 def load_or_render_groups(dcfg: PriorDataConfig, cache_dir: Optional[str], workers: int = 0, progress: bool = True) -> tuple[dict, Optional[Path]]:
     """The groups of ``dcfg`` from ``cache_dir/prior_<kind>_<key>.npz`` (rendered and cached on a miss)."""
-    from havefun.io.atomic import atomic_path
-
     path = None
     if cache_dir:
         path = Path(cache_dir) / f"prior_{dcfg.kind}_{dcfg.resolution}px_{dcfg.key()}.npz"
@@ -470,8 +477,6 @@ def train_prior(cfg: TrainPriorConfig) -> Path:
 
     def save(step: int, t_train: float) -> None:
         save_checkpoint(out, net, ema, metadata(step, t_train))
-        from havefun.io.atomic import atomic_path
-
         with atomic_path(resume_path) as tmp:
             torch.save({"config": {k: v for k, v in cfg_json.items() if k not in ("steps", "progress", "resume", "workers", "threads")},
                         "state_dict": net.state_dict(), "optimizer": opt.state_dict(), "ema": ema,
@@ -524,16 +529,12 @@ def train_prior(cfg: TrainPriorConfig) -> Path:
 # ------------------------------------------------------------------------------------------ metrics
 def psnr(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """PSNR (dB) per image of ``a, b [N, H, W, 3]`` in ``[0, 1]`` (:func:`havefun.metrics.psnr`)."""
-    from havefun.metrics import psnr as _psnr
-
     return _psnr(a, b)
 
 
 def ssim(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """SSIM per image of ``a, b [N, H, W, 3]`` in ``[0, 1]`` (:func:`havefun.metrics.ssim`: Gaussian
     window 11 / σ 1.5, as scikit-image's ``structural_similarity``)."""
-    from havefun.metrics import ssim as _ssim
-
     return _ssim(a, b)
 
 
@@ -607,8 +608,6 @@ def evaluate_prior(checkpoint, *, n_identities: int = 4, start_index: Optional[i
         checkpoint=str(checkpoint), resolution=prior.resolution,
     )
     if out_png is not None:
-        from havefun.io.atomic import atomic_path
-
         rows = min(max_rows, len(g))
         pick = torch.linspace(0, len(g) - 1, rows).round().long()
         tiles = torch.cat([copy[pick], truth[pick]] + [o[pick] for o in outs], dim=2)  # [rows, R, (2 + S) R, 3]
@@ -668,8 +667,6 @@ def run_app(a: TrainPriorAppConfig) -> Path:
     ckpt = train_prior(cfg)
     print(f"[train_prior] wrote {ckpt} in {time.time() - t0:.1f} s", file=sys.stderr)
     if a.eval:
-        from havefun.io.atomic import write_json_atomic
-
         out = Path(a.out)
         res = evaluate_prior(ckpt, n_identities=a.eval_identities, steps=a.eval_steps, guidance_scale=a.eval_guidance,
                              samples=a.eval_samples, out_png=out.with_suffix(".eval.png"), device=cfg.device,
@@ -684,8 +681,6 @@ def main() -> None:
 
     A Hydra app (``configs/train_prior.yaml``, schema :class:`TrainPriorAppConfig`): a typo or a bad
     value fails before any work starts; ``-m`` sweeps (e.g. ``steps=1500,3000``) work as usual."""
-    from havefun.io.signals import exit_on_sigterm
-
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     import hydra
     from hydra.core.config_store import ConfigStore

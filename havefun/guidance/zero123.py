@@ -54,7 +54,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from havefun.guidance.base import GraphedForward, autocast_dtype, score_distillation, to_bchw, to_device_async
+from havefun.guidance.base import GraphedForward, _check_sds_args, autocast_dtype, score_distillation, to_bchw, to_device_async
 
 __all__ = [
     "Zero123Cond",
@@ -425,20 +425,6 @@ class Zero123Prior(nn.Module):
 def _check_image(rgb, fn: str, arg: str) -> None:
     if not isinstance(rgb, torch.Tensor) or rgb.ndim != 4 or rgb.shape[-1] != 3:
         raise ValueError(f"{fn}: {arg} must be [N, H, W, 3], got {tuple(getattr(rgb, 'shape', ())) or type(rgb).__name__}")
-
-
-def _check_sds_args(render_rgb: torch.Tensor, n_cond: int, delta_view: torch.Tensor, fn: str) -> int:
-    if not isinstance(render_rgb, torch.Tensor) or render_rgb.ndim != 4:
-        raise ValueError(f"{fn}: render_rgb must be [N, H, W, 3], got {getattr(render_rgb, 'shape', type(render_rgb))}")
-    N = render_rgb.shape[0]
-    if n_cond != N:
-        raise ValueError(f"{fn}: cond holds {n_cond} references but render_rgb has {N} images; index cond (cond[idx]) to pair them")
-    if not isinstance(delta_view, torch.Tensor) or delta_view.shape != (N, 4):
-        raise ValueError(f"{fn}: delta_view must be [N={N}, 4] (Δpolar, sin Δaz, cos Δaz, Δradius), got "
-                         f"{tuple(delta_view.shape) if isinstance(delta_view, torch.Tensor) else type(delta_view).__name__}")
-    if delta_view.device.type == "cpu" and not bool(torch.isfinite(delta_view).all()):  # (no device read per step:
-        raise ValueError(f"{fn}: delta_view must be finite")                            # relative_view checks first)
-    return N
 
 
 # ------------------------------------------------------------------------------------------ random models

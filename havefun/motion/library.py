@@ -2,7 +2,7 @@
 pinch, spread).
 
 Every motion is a short list of keyframes, each built from anatomical movements whose axes come
-from the rest skeleton of the given model and shape (as :mod:`havefun.data.poses` does, with its
+from the rest skeleton of the given model and shape (as :mod:`havefun.data.benchmark.poses` does, with its
 ``bone_direction`` / ``bend_axis``): an elbow flexes about ``d × t`` with ``d`` the forearm's rest
 direction and ``t`` the direction the hand should travel, fingers curl towards the palm normal of
 the rest hand, and so on. No per-rig hand-tuned axes, so the motions look right on any Anny shape
@@ -29,7 +29,7 @@ from typing import Callable, Optional
 import numpy as np
 import torch
 
-from havefun.data.poses import bend_axis, bone_direction, canonical_frames, compose_on_canonical
+from havefun.data.benchmark.poses import bend_axis, bone_direction, canonical_frames, compose_on_canonical
 from havefun.motion.motion import Motion, interpolate_keyframes
 from havefun.motion.rotations import matrix_to_rotvec, rotvec_to_matrix
 
@@ -64,7 +64,7 @@ class PoseBuilder:
     ``rotate(bone, axis, angle)`` turns ``bone`` (and its subtree) about the world axis ``axis`` of
     the canonical pose (carried by the posed parent, the convention of docs/BODY_MODELS.md), composed
     after the rotations already on the bone; the result is composed on the model's canonical pose
-    (:func:`havefun.data.poses.compose_on_canonical`: the rest pose for Anny, SMPL-X's A-pose).
+    (:func:`havefun.data.benchmark.poses.compose_on_canonical`: the rest pose for Anny, SMPL-X's A-pose).
     Bones are named by the model's names or their reference (Anny) names (``model.find_bone``). ``bend(bone, toward, angle)`` turns the bone's rest
     direction towards ``toward``; ``twist(bone, angle)`` turns about the bone itself.
     """

@@ -292,7 +292,7 @@ def test_bone_aliases(models):
 
 
 def test_builtin_motions_and_samplers_run_on_both(models):
-    from havefun.data.poses import sample_body_pose, sample_hand_pose
+    from havefun.data.benchmark.poses import sample_body_pose, sample_hand_pose
     from havefun.motion import builtin_motion, list_motions
 
     b, h = models["smplx-2020-npz"], models["mano-right"]

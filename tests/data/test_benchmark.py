@@ -16,7 +16,7 @@ from havefun.data.benchmark import (
     make_identity,
     subject_seed,
 )
-from havefun.data.loader import load_subject
+from havefun.data import load_subject
 from havefun.render import Cameras, render_mesh
 
 

@@ -27,8 +27,8 @@ from havefun.data import (
     write_frame,
     write_subject,
 )
-from havefun.data import format as fmt
-from havefun.data.validate import main as validate_main
+from havefun.data.format import writer
+from havefun.data.format.validate import main as validate_main
 
 J, S, KX, H, W = 4, 3, 2, 16, 16
 REPO = Path(__file__).resolve().parents[2]
@@ -538,7 +538,7 @@ def test_writer_crash_leaves_nothing(clean, tmp_path, monkeypatch):
     rng = np.random.default_rng(10)
     meta, frames = make_meta(rng), [make_frame(rng) for _ in range(3)]
     calls = {"n": 0}
-    real = fmt._write_png
+    real = writer._write_png
 
     def flaky(path, arr):
         calls["n"] += 1
@@ -546,7 +546,7 @@ def test_writer_crash_leaves_nothing(clean, tmp_path, monkeypatch):
             raise RuntimeError("disk full")
         real(path, arr)
 
-    monkeypatch.setattr(fmt, "_write_png", flaky)
+    monkeypatch.setattr(writer, "_write_png", flaky)
     dst = tmp_path / "out" / "s"
     with pytest.raises(RuntimeError, match="disk full"):
         write_subject(dst, meta, frames)
@@ -593,7 +593,7 @@ def test_cli_ok_and_problems(subj, capsys):
 def test_cli_module_exits_1_without_traceback(subj):
     _png("train/0001/mask.png", u8(12, W))(subj)
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    r = subprocess.run([sys.executable, "-m", "havefun.data.validate", str(subj), "--headers-only"],
+    r = subprocess.run([sys.executable, "-m", "havefun.data.format.validate", str(subj), "--headers-only"],
                        capture_output=True, text=True, env=env, cwd=REPO, timeout=120)
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr

@@ -15,13 +15,13 @@ from havefun.data.photos import (
     AlbumError,
     PhotoError,
     PreprocessConfig,
-    _crop,
     focal_from_exif,
     list_photos,
     load_preprocessed,
     preprocess_album,
     read_photo,
 )
+from havefun.data.photos.preprocess import _crop
 from havefun.render import Cameras
 
 

@@ -14,7 +14,7 @@ from havefun.body import load_model
 from havefun.data import load_subject
 from havefun.data.photos import HAND_LANDMARKS, POSE_LANDMARKS, PreprocessConfig, preprocess_album
 from havefun.fitting import FitConfig, FitError, body_limits, fit_album, hand_limits, keypoint_map, limit_penalty
-from havefun.fitting.keypoints import MIRROR_POSE
+from havefun.data.photos.keypoints import MIRROR_POSE
 from havefun.fitting.metrics import fit_errors
 
 QUICK = dict(iters_3d=40, iters_kp=60, iters_sil=60)

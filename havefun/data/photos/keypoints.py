@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import torch
 
-from havefun.data.photos import HAND_LANDMARKS, POSE_LANDMARKS
+from havefun.data.photos.landmarks import HAND_LANDMARKS, POSE_LANDMARKS
 
 __all__ = ["KeypointMap", "keypoint_map", "LAYOUTS", "MIRROR_POSE"]
 

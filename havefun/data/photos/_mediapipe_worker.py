@@ -1,4 +1,4 @@
-"""MediaPipe worker: runs inside the MediaPipe environment (:mod:`havefun.data.mediapipe_env`).
+"""MediaPipe worker: runs inside the MediaPipe environment (:mod:`havefun.data.photos.mediapipe_env`).
 
 A standalone script (it imports nothing from havefun, whose dependencies are not installed there):
 

@@ -4,10 +4,10 @@
 project uses (BlazePose detector + full landmark model with its segmentation head, the palm detector
 and hand landmark model, the selfie-segmentation and face-detection models; DESIGN.md). It pins
 ``numpy<2`` and ``protobuf<5``, which the main environment (numpy 2) cannot take. So HaveFun creates
-a small virtual environment of its own and runs :mod:`havefun.data._mediapipe_worker` in it as a
+a small virtual environment of its own and runs :mod:`havefun.data.photos._mediapipe_worker` in it as a
 subprocess; the two sides exchange plain files (PNG in, JSON + NPZ out).
 
-``python -m havefun.data.mediapipe_env`` creates it ahead of time (the preprocessing does it on first
+``python -m havefun.data.photos.mediapipe_env`` creates it ahead of time (the preprocessing does it on first
 use); ``--print-python`` prints its interpreter, ``--force`` rebuilds it.
 
 What is installed (pip only, from PyPI): ``mediapipe==0.10.21`` **without its declared
@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 from typing import Optional
 
+from havefun.body.anny_model import default_cache_dir
 from havefun.io.atomic import atomic_dir
 
 __all__ = [
@@ -84,8 +85,6 @@ def env_dir() -> Path:
     env = os.environ.get("HAVEFUN_MEDIAPIPE_VENV")
     if env:
         return Path(env).expanduser()
-    from havefun.body.anny_model import default_cache_dir
-
     py = f"py{sys.version_info[0]}{sys.version_info[1]}"
     return default_cache_dir() / f"mediapipe-venv-{MEDIAPIPE_VERSION}-{py}"
 
@@ -167,7 +166,7 @@ def ensure_env(force: bool = False, quiet: bool = True, timeout: float = 900.0) 
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m havefun.data.mediapipe_env", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m havefun.data.photos.mediapipe_env", description=__doc__.split("\n\n")[0])
     p.add_argument("--force", action="store_true", help="rebuild the environment")
     p.add_argument("--print-python", action="store_true", help="print the environment's interpreter and exit")
     a = p.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Validating loader of the subject format (``docs/DATA.md``), and the batch helper for the optimizer.
+"""Validating loader of the subject format (``docs/DATA.md``) and :func:`load_gt_mesh`.
 
 :func:`load_subject` checks everything it reads and collects every problem of a subject into one
 :class:`~havefun.data.format.DatasetError` whose lines name the file and the problem::
@@ -17,12 +17,12 @@ import re
 import struct
 import zlib
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
-import torch
 
-from havefun.data.format import (
+from havefun.data.format.schema import (
+    GT_MESH,
     DEPTH_EXTS,
     FORMAT_VERSION,
     IMAGE_EXTS,
@@ -40,7 +40,7 @@ from havefun.data.format import (
     decode_normal,
 )
 
-__all__ = ["load_subject", "load_frame", "load_meta", "frames_to_batch", "read_image"]
+__all__ = ["load_subject", "load_frame", "load_meta", "read_image", "load_gt_mesh"]
 
 SUBJECT_KEYS = (
     "format_version", "name", "kind", "model", "num_joints", "num_shape", "num_expr", "shape",
@@ -674,88 +674,12 @@ def load_subject(
     return Subject(root=root, meta=meta, splits=loaded, num_available=available)
 
 
-# ----------------------------------------------------------------------------------------- batch
-def frames_to_batch(frames: Sequence[Frame], device: str | torch.device = "cpu") -> dict[str, Any]:
-    """Stack frames into torch tensors for the optimizer.
-
-    All frames must have their images loaded and share one image size (frames of a subject may
-    differ in size; crop or resize them first, ``Cameras.crop/resize`` adjust ``K``), one J and one K.
-
-    Returns a dict (float32 tensors on ``device``; N frames, H x W pixels):
-        ``rgb [N, H, W, 3]``, ``mask [N, H, W, 1]``,
-        ``normal [N, H, W, 3]`` or None (no frame has one; zeros for frames without), ``has_normal [N]`` bool,
-        ``depth [N, H, W, 1]`` or None, ``has_depth [N]`` bool, ``depth_kind`` (str or None),
-        ``K [N, 3, 3]``, ``w2c [N, 4, 4]``, ``pose [N, J, 3]``, ``transl [N, 3]``, ``expression [N, K]``,
-        ``view [N, 3]`` (polar, azimuth, radius) or None unless every frame has one,
-        ``keypoints [N, P, 3]`` or None unless every frame has the same P,
-        ``cameras``: :class:`havefun.render.camera.Cameras`, ``names``: list of frame names.
-
-    Raises:
-        ValueError: empty input, images not loaded, or frames that cannot be stacked (the message says which).
-    """
-    frames = list(frames)
-    if not frames:
-        raise ValueError("frames_to_batch(): frames is empty")
-    for i, f in enumerate(frames):
-        if not isinstance(f, Frame):
-            raise TypeError(f"frames_to_batch(): frames[{i}] must be a Frame, got {type(f).__name__}")
-        if not f.has_images:
-            raise ValueError(f"frames_to_batch(): frame {f.name or i} has no images; load with load_images=True")
-    f0 = frames[0]
-    H, W = f0.rgb.shape[:2]
-    for f in frames[1:]:
-        if f.rgb.shape[:2] != (H, W):
-            raise ValueError(
-                f"frames_to_batch(): frames must share one image size to be stacked, got {W}x{H} ({f0.name}) and "
-                f"{f.rgb.shape[1]}x{f.rgb.shape[0]} ({f.name}); crop or resize them first (Cameras.crop/resize adjust K)"
-            )
-        if f.pose.shape != f0.pose.shape or f.expression.shape != f0.expression.shape:
-            raise ValueError(
-                f"frames_to_batch(): frames must share J and K, got pose {list(f0.pose.shape)} / expression "
-                f"{list(f0.expression.shape)} ({f0.name}) and {list(f.pose.shape)} / {list(f.expression.shape)} ({f.name})"
-            )
-    kinds = {f.depth_kind for f in frames if f.depth is not None}
-    if len(kinds) > 1:
-        raise ValueError(f"frames_to_batch(): frames mix depth kinds {sorted(kinds)}; use one kind per batch")
-
-    def stack(attr):
-        return torch.from_numpy(np.stack([getattr(f, attr) for f in frames])).to(device)
-
-    def optional(attr, channels):
-        present = [getattr(f, attr) is not None for f in frames]
-        if not any(present):
-            return None, torch.zeros(len(frames), dtype=torch.bool, device=device)
-        zeros = np.zeros((H, W, channels), np.float32)
-        t = torch.from_numpy(np.stack([getattr(f, attr) if p else zeros for f, p in zip(frames, present)]))
-        return t.to(device), torch.tensor(present, dtype=torch.bool, device=device)
-
-    normal, has_normal = optional("normal", 3)
-    depth, has_depth = optional("depth", 1)
-    view = None
-    if all(f.view is not None for f in frames):
-        view = torch.tensor([[f.view.polar, f.view.azimuth, f.view.radius] for f in frames], dtype=torch.float32,
-                            device=device)
-    keypoints = None
-    if all(f.keypoints is not None for f in frames) and len({f.keypoints.shape for f in frames}) == 1:
-        keypoints = stack("keypoints")
-    from havefun.render.camera import Cameras  # lazy: keeps the loader free of the renderer's imports
-
-    K, w2c = stack("K"), stack("w2c")
-    return {
-        "rgb": stack("rgb"),
-        "mask": stack("mask"),
-        "normal": normal,
-        "has_normal": has_normal,
-        "depth": depth,
-        "has_depth": has_depth,
-        "depth_kind": next(iter(kinds)) if kinds else None,
-        "K": K,
-        "w2c": w2c,
-        "pose": stack("pose"),
-        "transl": stack("transl"),
-        "expression": stack("expression"),
-        "view": view,
-        "keypoints": keypoints,
-        "cameras": Cameras(K=K, w2c=w2c, width=int(W), height=int(H)),
-        "names": [f.name for f in frames],
-    }
+def load_gt_mesh(subject_dir: str | os.PathLike) -> tuple[np.ndarray, np.ndarray] | None:
+    """The subject's true surface ``(verts float32 [V, 3] metres, faces int32 [F, 3])`` in the pose
+    and frame of its evaluation views, or None when the subject has none (real photos, or a
+    benchmark subject generated before the generator wrote it)."""
+    p = Path(subject_dir) / GT_MESH
+    if not p.is_file():
+        return None
+    with np.load(p) as z:
+        return z["verts"].astype(np.float32), z["faces"].astype(np.int32)

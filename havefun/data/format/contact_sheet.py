@@ -1,6 +1,6 @@
 """Contact sheet of a subject: its training images with their maps, and its evaluation views.
 
-``python -m havefun.data.contact_sheet SUBJECT_DIR OUT.png [--tile 128]``
+``python -m havefun.data.format.contact_sheet SUBJECT_DIR OUT.png [--tile 128]``
 
 Rows: training RGB, mask, normal (as (n+1)/2), depth (normalised per image), then the evaluation
 views in rows of 8.
@@ -12,6 +12,10 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+
+from havefun.data.format.loader import load_subject
+from havefun.io import atomic_path
+from havefun.io.signals import exit_on_sigterm
 
 __all__ = ["contact_sheet", "main"]
 
@@ -40,8 +44,6 @@ def contact_sheet(subject_dir, out_path, tile: int = 128, eval_per_row: int = 8)
     """Write the contact sheet PNG of ``subject_dir`` to ``out_path`` (atomically)."""
     import imageio.v3 as iio
 
-    from havefun.data.loader import load_subject
-    from havefun.io import atomic_path
 
     subj = load_subject(subject_dir)
     rows = []
@@ -65,10 +67,9 @@ def contact_sheet(subject_dir, out_path, tile: int = 128, eval_per_row: int = 8)
 
 
 def main(argv=None) -> int:
-    from havefun.io.signals import exit_on_sigterm
 
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    p = argparse.ArgumentParser(prog="python -m havefun.data.contact_sheet", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m havefun.data.format.contact_sheet", description=__doc__.split("\n\n")[0])
     p.add_argument("subject")
     p.add_argument("out")
     p.add_argument("--tile", type=int, default=128)

@@ -6,7 +6,7 @@ camera. :func:`preprocess_album` reads a folder of JPEG/PNG photos and, per phot
 1. decodes it upright (EXIF orientation applied) and reads the focal length from EXIF
    (``FocalLengthIn35mmFilm``, else ``FocalLength`` with ``FocalPlaneXResolution``), else uses
    :attr:`PreprocessConfig.default_focal_35mm`; :attr:`PreprocessConfig.fov_deg` overrides both;
-2. runs MediaPipe 0.10.21 in its own environment (:mod:`havefun.data.mediapipe_env`): for bodies the
+2. runs MediaPipe 0.10.21 in its own environment (:mod:`havefun.data.photos.mediapipe_env`): for bodies the
    BlazePose person detector (to count people), the pose landmark model (33 keypoints and its person
    segmentation), the full-range face detector (also to count people); for hands the palm detector +
    hand landmark model (21 keypoints, handedness) and the selfie segmentation;
@@ -45,7 +45,11 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
+import torch
 
+from havefun.body import load_model
+from havefun.data.photos.keypoints import keypoint_map
+from havefun.data.photos.landmarks import HAND_BONES, HAND_LANDMARKS, POSE_LANDMARKS
 from havefun.io.atomic import atomic_dir
 
 __all__ = [
@@ -68,24 +72,6 @@ __all__ = [
 
 PHOTO_EXTS = (".jpg", ".jpeg", ".png")
 
-POSE_LANDMARKS = (
-    "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye", "right_eye_outer",
-    "left_ear", "right_ear", "mouth_left", "mouth_right", "left_shoulder", "right_shoulder", "left_elbow",
-    "right_elbow", "left_wrist", "right_wrist", "left_pinky", "right_pinky", "left_index", "right_index",
-    "left_thumb", "right_thumb", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
-    "left_heel", "right_heel", "left_foot_index", "right_foot_index",
-)  # fmt: skip
-"""MediaPipe Pose's 33 landmarks in order ("left" = the person's left)."""
-HAND_LANDMARKS = (
-    "wrist", "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip", "index_mcp", "index_pip", "index_dip", "index_tip",
-    "middle_mcp", "middle_pip", "middle_dip", "middle_tip", "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
-    "pinky_mcp", "pinky_pip", "pinky_dip", "pinky_tip",
-)  # fmt: skip
-"""MediaPipe Hands' 21 landmarks in order."""
-HAND_BONES = (
-    (0, 1), (1, 2), (2, 3), (3, 4), (0, 5), (5, 6), (6, 7), (7, 8), (5, 9), (9, 10), (10, 11), (11, 12),
-    (9, 13), (13, 14), (14, 15), (15, 16), (13, 17), (0, 17), (17, 18), (18, 19), (19, 20),
-)  # fmt: skip
 _PALM = (0, 1, 5, 9, 13, 17)
 _HEAD = tuple(range(0, 11))
 _FEET = (27, 28, 29, 30, 31, 32)
@@ -267,13 +253,15 @@ def _worker_script() -> Path:
 def run_mediapipe(kind: str, images: Sequence[np.ndarray], *, min_detection_confidence: float = 0.5,
                   timeout: float = 600.0) -> list:
     """Run the MediaPipe worker on uint8 RGB images; per image a dict of arrays (see
-    :mod:`havefun.data._mediapipe_worker`) or an ``Exception`` for an image MediaPipe failed on.
+    :mod:`havefun.data.photos._mediapipe_worker`) or an ``Exception`` for an image MediaPipe failed on.
 
-    Creates the MediaPipe environment on first use (:func:`havefun.data.mediapipe_env.ensure_env`).
+    Creates the MediaPipe environment on first use (:func:`havefun.data.photos.mediapipe_env.ensure_env`).
     """
     import cv2
 
-    from havefun.data.mediapipe_env import MediapipeEnvError, ensure_env
+    # at call time, as below: ``python -m havefun.data.photos.mediapipe_env`` must not find itself
+    # imported by its package first (runpy would run a second copy of the module)
+    from havefun.data.photos.mediapipe_env import MediapipeEnvError, ensure_env
 
     py = ensure_env()
     with tempfile.TemporaryDirectory(prefix="havefun-mp-") as tmp:
@@ -581,13 +569,8 @@ def _crop(img: np.ndarray, x0: int, y0: int, side: int, res: int, pad_value, int
 
 def _hand_forearm_fraction() -> float:
     """How far the hand model's mesh reaches past MediaPipe's wrist point, as a fraction of the wrist ->
-    middle knuckle distance (default shape, the keypoint map of :mod:`havefun.fitting.keypoints`): the
+    middle knuckle distance (default shape, the keypoint map of :mod:`havefun.data.photos.keypoints`): the
     forearm in a photo is cut there, where the model's mesh ends."""
-    import torch
-
-    from havefun.body import load_model
-    from havefun.fitting.keypoints import keypoint_map
-
     m = load_model("hand")
     km = keypoint_map(m, "mediapipe-hand-21")
     with torch.no_grad():
@@ -716,7 +699,7 @@ def _unpad(det, k: int, w: int, h: int):
 
 
 def _mediapipe_version() -> str:
-    from havefun.data.mediapipe_env import MEDIAPIPE_VERSION
+    from havefun.data.photos.mediapipe_env import MEDIAPIPE_VERSION  # at call time: see run_mediapipe()
 
     return MEDIAPIPE_VERSION
 

@@ -5,10 +5,10 @@ protocol: per identity, 8 training images in varied poses and viewpoints (the fi
 N-shot set) and 24 evaluation views of the canonical pose (A-pose body, flat hand) from
 sphere-distributed viewpoints.
 
-* **Identities** (:mod:`havefun.data.appearance`): Anny phenotype shape, a procedural UV texture
+* **Identities** (:mod:`havefun.data.benchmark.appearance`): Anny phenotype shape, a procedural UV texture
   (skin, garments with patterns, hair, face details / moles, scars, nail polish, palm lines), and
   for bodies off-template geometry (loose clothing, skirts, hair volume).
-* **Poses** (:mod:`havefun.data.poses`): plausible, within joint limits, with facial expressions.
+* **Poses** (:mod:`havefun.data.benchmark.poses`): plausible, within joint limits, with facial expressions.
 * **Views**: the authors' layout — polar 90° (the horizon), azimuths 0, 180, 45, −45, 90, −90,
   135, −135 in that order, so 2 shots = front + back (palm + back of the hand), 4 shots add the two
   front diagonals, 8 shots every 45°.
@@ -42,8 +42,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from havefun.body import load_model
+from havefun.data.benchmark import appearance
+from havefun.data.benchmark.poses import _matrix_to_rotvec, _rotvec_to_matrix, sample_body_pose, sample_expression, sample_hand_pose
 from havefun.data.format import Frame, SubjectMeta, View, write_subject
 from havefun.geometry.drivable import pose_mesh
+from havefun.render import cameras_from_spherical, fibonacci_sphere, render_mesh
+from havefun.render.camera import spherical_to_cartesian
+from havefun.render.mesh_renderer import vertex_normals
 
 __all__ = [
     "NoiseConfig",
@@ -179,7 +185,6 @@ def _shape_from_unit(model, unit) -> torch.Tensor:
 
 def make_identity(model, kind: str, seed: int, texture_resolution: int = 1024) -> Identity:
     """Sample and paint one identity (deterministic in ``seed``)."""
-    from havefun.data import appearance
 
     if kind == "body":
         desc = appearance.sample_body_identity(seed, model.num_shape)
@@ -193,7 +198,6 @@ def make_identity(model, kind: str, seed: int, texture_resolution: int = 1024) -
         rng = np.random.default_rng([seed, 0x5A])
         shape = _shape_from_unit(model, np.clip(rng.normal(0.5, 0.18, size=model.num_shape), 0.05, 0.95))
         verts, _ = model.template(shape)
-        from havefun.render.mesh_renderer import vertex_normals
 
         dorsal_dir = torch.tensor([0.0, 0.0, -1.0])  # docs/BODY_MODELS.md: +Z is the palm normal
         dorsal = (vertex_normals(verts, model.faces) @ dorsal_dir) > 0.3
@@ -219,8 +223,6 @@ def render_truth(model, ident: Identity, pose: torch.Tensor, expression: Optiona
     Returns numpy float32 maps for each camera: rgb [B,H,W,3], mask [B,H,W,1], normal [B,H,W,3]
     (world, unit, 0 outside), depth [B,H,W,1] (camera z in metres, 0 outside).
     """
-    from havefun.render import render_mesh
-
     ss = cfg.supersample
     big = cams.resize(cams.width * ss, cams.height * ss)
     posed = pose_mesh(ident.canonical_verts, model.skin_weights, model, pose[None], shape=ident.shape[None],
@@ -295,7 +297,6 @@ def _simulate_estimates(maps: dict, i: int, cam_dist: float, rng: np.random.Gene
 
 
 def _noisy_params(pose, transl, rng, noise: NoiseConfig, size_m: float):
-    from havefun.data.poses import _matrix_to_rotvec, _rotvec_to_matrix
 
     L = float(noise.level)
     if L <= 0:
@@ -335,7 +336,6 @@ def _fitting_radius(points: torch.Tensor, centre: torch.Tensor, polar, azim, fov
     For the view direction ``d`` (from the target to the camera), the points' largest distance
     from the viewing axis must fit in the half field of view, seen from the points' nearest depth.
     """
-    from havefun.render.camera import spherical_to_cartesian
 
     d = spherical_to_cartesian(torch.as_tensor(polar).reshape(-1), torch.as_tensor(azim).reshape(-1), 1.0)  # [n, 3]
     rel = points - centre  # [N, 3]
@@ -352,7 +352,6 @@ def posed_vertices(model, ident, pose) -> torch.Tensor:
 def fit_view_cameras(points: torch.Tensor, polar, azim, cfg: BenchmarkConfig, shared_radius: bool):
     """Cameras at the viewpoints, aimed at the bounding-box centre of ``points``, at the default
     distance or farther where the subject would not fit; ``shared_radius``: one distance for all."""
-    from havefun.render import cameras_from_spherical
 
     lo, hi = points.min(0).values, points.max(0).values
     centre = (lo + hi) / 2
@@ -370,8 +369,6 @@ def fit_view_cameras(points: torch.Tensor, polar, azim, cfg: BenchmarkConfig, sh
 
 def generate_subject(model, kind: str, seed: int, out_dir, cfg: Optional[BenchmarkConfig] = None, name: Optional[str] = None, overwrite: bool = False) -> Path:
     """Generate one subject into ``out_dir`` (the dataset format of docs/DATA.md), atomically."""
-    from havefun.data.poses import sample_body_pose, sample_expression, sample_hand_pose
-    from havefun.render import fibonacci_sphere
 
     cfg = cfg or BenchmarkConfig(kind=kind)
     if cfg.kind != kind:
@@ -454,7 +451,6 @@ def generate_split(kind: str, split: str, count: int, out_root, cfg: Optional[Be
                    progress: bool = True, model=None) -> list[Path]:
     """Generate ``count`` subjects of ``split`` (``"eval"``, ``"val"`` or ``"prior"``) under ``out_root``
     (with ``model``, default the Anny model of ``kind``)."""
-    from havefun.body import load_model
 
     model = model if model is not None else load_model(kind)
     cfg = cfg or BenchmarkConfig(kind=kind)
@@ -487,7 +483,6 @@ def main(argv=None) -> int:
     p.add_argument("--model-dir", default=None, help="folder with SMPLX_*.npz|pkl / MANO_*.pkl (default $HAVEFUN_MODEL_DIR)")
     p.add_argument("--gender", default="neutral", help="SMPL-X gender: neutral | male | female")
     a = p.parse_args(argv)
-    from havefun.body import load_model
 
     if a.model != "anny" and {"body": "smplx", "hand": "mano"}[a.kind] != a.model:
         p.error(f"--model {a.model} is not a {a.kind} model (body: anny | smplx, hand: anny | mano)")

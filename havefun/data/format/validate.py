@@ -1,6 +1,6 @@
 """Check subject folders from the shell.
 
-    python -m havefun.data.validate SUBJECT_DIR [SUBJECT_DIR ...] [--shots N] [--splits train eval] [--headers-only]
+    python -m havefun.data.format.validate SUBJECT_DIR [SUBJECT_DIR ...] [--shots N] [--splits train eval] [--headers-only]
 
 Prints ``OK <dir>: <summary>`` for each valid subject, or ``INVALID <dir>`` and one ``file: problem``
 line per problem (on stderr). Exit code 0 when all are valid, 1 when any is not, 2 on bad usage.
@@ -13,8 +13,8 @@ import sys
 from collections import Counter
 from typing import Sequence
 
-from havefun.data.format import DatasetError, Subject
-from havefun.data.loader import load_subject
+from havefun.data.format.loader import load_subject
+from havefun.data.format.schema import DatasetError, Subject
 
 __all__ = ["main", "summarize"]
 
@@ -41,7 +41,7 @@ def summarize(subject: Subject) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m havefun.data.validate", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m havefun.data.format.validate", description=__doc__.split("\n\n")[0])
     ap.add_argument("subjects", nargs="+", metavar="SUBJECT_DIR", help="subject folder(s) holding subject.json")
     ap.add_argument("--shots", type=int, default=None, help="require (and check only) the first N training frames")
     ap.add_argument("--splits", nargs="+", default=None, metavar="SPLIT",

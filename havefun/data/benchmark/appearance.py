@@ -23,6 +23,9 @@ from typing import Optional
 import numpy as np
 import torch
 
+from havefun.render import interpolate, rasterize
+from havefun.render.mesh_renderer import vertex_normals
+
 __all__ = [
     "Garment",
     "BodyIdentity",
@@ -231,7 +234,6 @@ def texel_attributes(
     Returns:
         ``(attrs [R, R, C], covered [R, R] bool)``, row 0 = the top of the texture image.
     """
-    from havefun.render import interpolate, rasterize
 
     # texture row r is at v = 1 - (r + 0.5)/R; NDC y = 2 (1 - v) - 1 puts row 0 at the top.
     pos = torch.stack([uv[:, 0] * 2 - 1, (1 - uv[:, 1]) * 2 - 1, torch.zeros_like(uv[:, 0]), torch.ones_like(uv[:, 0])], -1)
@@ -357,7 +359,6 @@ def paint_body_texture(ident: BodyIdentity, model, canonical_verts: torch.Tensor
     Returns the texture and a dict of per-vertex soft masks (``top``, ``bottom``, ``hair``) used
     for the geometry offsets.
     """
-    from havefun.render.mesh_renderer import vertex_normals
 
     faces = model.faces
     reg = region_weights(_reference_names(model), model.skin_weights)
@@ -420,7 +421,6 @@ def _vertex_masks(ident, reg, verts, normals, joints) -> dict[str, torch.Tensor]
 
 def body_offsets(ident: BodyIdentity, model, canonical_verts: torch.Tensor, vmask: dict[str, torch.Tensor]) -> torch.Tensor:
     """Per-vertex canonical offsets ``[V, 3]`` (metres) for loose clothing, skirts and hair volume."""
-    from havefun.render.mesh_renderer import vertex_normals
 
     n = vertex_normals(canonical_verts, model.faces)
     joints = _canonical_joints(model, ident)
@@ -458,7 +458,6 @@ def paint_hand_texture(ident: HandIdentity, model, canonical_verts: torch.Tensor
 
     ``dorsal_dir [3]``: the direction the back of the canonical hand faces.
     """
-    from havefun.render.mesh_renderer import vertex_normals
 
     faces = model.faces
     normals = vertex_normals(canonical_verts, faces)

@@ -1,4 +1,4 @@
-"""The subject dataset format: schema, validation rules and the (atomic) writer.
+"""The subject dataset format: its types, validation rules, normal-map codec and the batch helper.
 
 One folder per subject (see ``docs/DATA.md`` for the full specification)::
 
@@ -13,8 +13,8 @@ One folder per subject (see ``docs/DATA.md`` for the full specification)::
       eval/0000/ ...            the same for the evaluation views (optional split)
 
 Everything is checked by :func:`check_meta` / :func:`check_frame`, which both the writer
-(:func:`write_subject`, :func:`write_frame`: it refuses to write what the loader would reject)
-and the loader (:mod:`havefun.data.loader`) use, so the two cannot drift apart. Problems are
+(:mod:`havefun.data.format.writer`: it refuses to write what the loader would reject) and the
+loader (:mod:`havefun.data.format.loader`) use, so the two cannot drift apart. Problems are
 reported together as one :class:`DatasetError` (a ``ValueError``) with one ``where: what`` line
 each, ``where`` naming the file.
 
@@ -25,7 +25,6 @@ images float32 in [0, 1], row 0 at the top, normals in world space.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -34,8 +33,9 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import torch
 
-from havefun.io.atomic import atomic_dir
+from havefun.render.camera import Cameras
 
 __all__ = [
     "FORMAT_VERSION",
@@ -54,15 +54,10 @@ __all__ = [
     "Subject",
     "check_meta",
     "check_frame",
-    "meta_to_json",
-    "frame_to_json",
     "encode_normal",
     "decode_normal",
-    "write_frame",
-    "write_subject",
-    "load_gt_mesh",
+    "frames_to_batch",
     "GT_MESH",
-    "dumps",
 ]
 
 FORMAT_VERSION = 1
@@ -350,11 +345,8 @@ class Subject:
         return self.train[: int(n)]
 
     def batch(self, split: str = "train", n: int | None = None, device="cpu") -> dict:
-        """:func:`havefun.data.loader.frames_to_batch` of the first ``n`` frames of ``split``
-        (all when None), plus ``"shape"``: float32 ``[S]``."""
-        from havefun.data.loader import frames_to_batch
-        import torch
-
+        """:func:`frames_to_batch` of the first ``n`` frames of ``split`` (all when None), plus
+        ``"shape"``: float32 ``[S]``."""
         if split not in self.splits:
             raise ValueError(f"Subject.batch(): split {split!r} is not loaded (loaded: {sorted(self.splits)})")
         frames = self.shots(n) if (split == "train" and n is not None) else self.splits[split][: n]
@@ -756,106 +748,6 @@ def check_frame(
     return out
 
 
-# ----------------------------------------------------------------------------------------- JSON
-def _num(x) -> float:
-    """A float32 value as the shortest float that round-trips through float32 (``0.1`` not ``0.10000000149``)."""
-    return float(str(np.float32(x)))
-
-
-def _nums(a) -> list:
-    a = np.asarray(a, dtype=np.float32)
-    if a.ndim == 0:
-        return _num(a)
-    return [_nums(x) for x in a] if a.ndim > 1 else [_num(x) for x in a]
-
-
-def meta_to_json(meta: SubjectMeta) -> dict:
-    """The ``subject.json`` object of ``meta`` (keys in the documented order; optional keys only when set)."""
-    d: dict[str, Any] = {
-        "format_version": FORMAT_VERSION,
-        "name": meta.name,
-        "kind": meta.kind,
-        "model": meta.model,
-        "num_joints": int(meta.num_joints),
-        "num_shape": int(meta.num_shape),
-        "num_expr": int(meta.num_expr),
-        "shape": _nums(meta.shape),
-    }
-    if meta.shape_range is not None:
-        d["shape_range"] = [float(x) for x in meta.shape_range]
-    if meta.expression_range is not None:
-        d["expression_range"] = [float(x) for x in meta.expression_range]
-    for f in ("shape_names", "expression_names", "joint_names"):
-        if getattr(meta, f) is not None:
-            d[f] = list(getattr(meta, f))
-    d["source"] = meta.source
-    d["seed"] = None if meta.seed is None else int(meta.seed)
-    d["notes"] = meta.notes
-    d["noise"] = dict(meta.noise)
-    if meta.extra:
-        d["extra"] = dict(meta.extra)
-    if d["name"] is None:
-        del d["name"]
-    return d
-
-
-def frame_to_json(frame: Frame, files: Mapping[str, str | None] | None = None) -> dict:
-    """The ``frame.json`` object of ``frame``; ``files`` gives the map file names (default standard names)."""
-    files = dict(files or {})
-    d: dict[str, Any] = {
-        "width": int(frame.width),
-        "height": int(frame.height),
-        "K": _nums(frame.K),
-        "w2c": _nums(frame.w2c),
-        "pose": _nums(frame.pose),
-        "transl": _nums(frame.transl),
-        "expression": _nums(frame.expression),
-        "image": files.get("image", "rgb.png"),
-        "mask": files.get("mask", "mask.png"),
-    }
-    if frame.normal is not None:
-        d["normal"] = files.get("normal", "normal.png")
-        d["normal_space"] = "world"
-    if frame.depth is not None:
-        d["depth"] = files.get("depth", "depth.npy")
-        d["depth_kind"] = frame.depth_kind
-    if frame.view is not None:
-        d["view"] = {"polar": _num(frame.view.polar), "azimuth": _num(frame.view.azimuth),
-                     "radius": _num(frame.view.radius)}
-    if frame.keypoints is not None:
-        d["keypoints"] = _nums(frame.keypoints)
-        if frame.keypoint_layout is not None:
-            d["keypoint_layout"] = frame.keypoint_layout
-    if frame.extra:
-        d["extra"] = dict(frame.extra)
-    return d
-
-
-def _is_num_list(v) -> bool:
-    return isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-
-
-def dumps(obj, indent: int = 2, _level: int = 0) -> str:
-    """JSON text with number lists kept on one line (a [J, 3] pose reads as J short rows)."""
-    pad, pad1 = " " * (indent * _level), " " * (indent * (_level + 1))
-    if isinstance(obj, Mapping):
-        if not obj:
-            return "{}"
-        if len(obj) <= 4 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in obj.values()):
-            return json.dumps({str(k): v for k, v in obj.items()}, allow_nan=False)
-        items = [f"{pad1}{json.dumps(str(k))}: {dumps(v, indent, _level + 1)}" for k, v in obj.items()]
-        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
-    if _is_num_list(obj):
-        return json.dumps(obj, allow_nan=False)
-    if isinstance(obj, list) and obj and all(_is_num_list(x) for x in obj):
-        return "[\n" + ",\n".join(pad1 + json.dumps(x, allow_nan=False) for x in obj) + "\n" + pad + "]"
-    if isinstance(obj, list):
-        if not obj:
-            return "[]"
-        return "[\n" + ",\n".join(pad1 + dumps(x, indent, _level + 1) for x in obj) + "\n" + pad + "]"
-    return json.dumps(obj, allow_nan=False)
-
-
 # ----------------------------------------------------------------------------------------- codecs
 def encode_normal(normal_hw3: np.ndarray) -> np.ndarray:
     """World normals ``[H, W, 3]`` in [-1, 1] (0 = background) to the 16-bit PNG encoding ``uint16 [H, W, 3]``:
@@ -876,148 +768,90 @@ def decode_normal(enc_hw3: np.ndarray) -> np.ndarray:
     return np.where(bg, 0.0, n).astype(np.float32)
 
 
-def _encode_png(arr: np.ndarray) -> bytes:
-    import cv2
-
-    a = arr
-    if a.ndim == 3 and a.shape[2] == 3:
-        a = a[..., ::-1]  # RGB -> BGR for OpenCV
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(a))
-    if not ok:
-        raise OSError("cv2.imencode failed to encode a PNG")
-    return buf.tobytes()
-
-
-def _write_png(path: Path, arr: np.ndarray) -> None:
-    """Write a uint8/uint16 ``[H, W]`` or ``[H, W, 3]`` (RGB) array as PNG."""
-    data = _encode_png(arr)
-    with open(path, "wb") as f:
-        f.write(data)
-
-
-def _quantise(a: np.ndarray, dtype=np.uint8) -> np.ndarray:
-    top = float(np.iinfo(dtype).max)
-    return np.round(np.clip(np.asarray(a, dtype=np.float64), 0.0, 1.0) * top).astype(dtype)
-
-
-# ----------------------------------------------------------------------------------------- writer
-def _frame_files(frame: Frame, dst: Path) -> None:
-    """Write one frame's files into the (temporary) folder ``dst`` (frame.json last)."""
-    dst.mkdir(parents=True, exist_ok=True)
-    _write_png(dst / "rgb.png", _quantise(frame.rgb))
-    _write_png(dst / "mask.png", _quantise(frame.mask[..., 0]))
-    if frame.normal is not None:
-        _write_png(dst / "normal.png", encode_normal(frame.normal))
-    if frame.depth is not None:
-        np.save(dst / "depth.npy", np.ascontiguousarray(frame.depth[..., 0], dtype=np.float32), allow_pickle=False)
-    (dst / "frame.json").write_text(dumps(frame_to_json(frame)) + "\n")
-
-
-def _validate_for_write(fn: str, dst: Path, meta: SubjectMeta | None, splits: Mapping[str, Sequence[Frame]]) -> None:
-    problems: list[tuple[str, str]] = []
-    if meta is not None:
-        if not isinstance(meta, SubjectMeta):
-            raise TypeError(f"{fn}(): meta must be a SubjectMeta, got {type(meta).__name__}")
-        problems += [("meta", m) for _, m in check_meta(meta)]
-    for split, frames in splits.items():
-        if not isinstance(split, str) or not _SPLIT_NAME.match(split):
-            problems.append((f"splits[{split!r}]", "split names must be lowercase identifiers such as 'train', 'eval'"))
-        if split == "train" and len(frames) == 0:
-            problems.append(("train_frames", "the train split must have at least one frame"))
-        for i, fr in enumerate(frames):
-            if not isinstance(fr, Frame):
-                raise TypeError(f"{fn}(): {split} frame {i} must be a Frame, got {type(fr).__name__}")
-            problems += [(f"{split}[{i}]", m) for _, m in check_frame(fr, meta, require_images=True)]
-    if problems:
-        raise DatasetError(dst, problems, header=f"{fn}(): refusing to write an invalid subject to {dst}")
-
-
-def write_frame(dst: str | os.PathLike, frame: Frame, meta: SubjectMeta | None = None, *, overwrite: bool = False) -> Path:
-    """Write one frame folder (``frame.json``, ``rgb.png``, ``mask.png``, optional ``normal.png``, ``depth.npy``)
-    atomically: the folder appears complete or not at all.
-
-    Args:
-        dst: the frame folder, e.g. ``<subject>/train/0003``.
-        frame: the frame; ``rgb`` and ``mask`` are required. It is validated first (with ``meta``'s
-            J / K / ranges when given) and a :class:`DatasetError` lists its problems.
-        overwrite: replace an existing folder (else ``FileExistsError``).
-    """
-    dst = Path(dst)
-    _validate_for_write("write_frame", dst, meta, {"frame": [frame]})
-    if dst.exists() and not overwrite:
-        raise FileExistsError(f"write_frame(): {dst} exists; pass overwrite=True to replace it")
-    with atomic_dir(dst) as tmp:
-        _frame_files(frame, tmp)
-    return dst
-
-
-def write_subject(
-    dst: str | os.PathLike,
-    meta: SubjectMeta,
-    train_frames: Sequence[Frame],
-    eval_frames: Sequence[Frame] = (),
-    *,
-    extra_splits: Mapping[str, Sequence[Frame]] | None = None,
-    overwrite: bool = False,
-    gt_mesh: tuple[np.ndarray, np.ndarray] | None = None,
-) -> Path:
-    """Write a whole subject folder atomically (built in a hidden temporary sibling, then renamed).
-
-    A writer that fails half-way (an exception, a full disk) leaves nothing at ``dst`` (or the previous
-    subject untouched when overwriting). Everything is validated before the first byte is written,
-    with the same rules the loader applies.
-
-    Args:
-        dst: the subject folder.
-        meta: ``subject.json``.
-        train_frames: the training images in N-shot order (the first N form the N-shot set); at least one.
-        eval_frames: the evaluation views (``eval/`` is omitted when empty).
-        extra_splits: further splits ``{name: frames}`` (lowercase identifiers, e.g. ``"novel_pose"``).
-        overwrite: replace an existing ``dst`` (else ``FileExistsError``).
-        gt_mesh: optional true surface ``(verts [V, 3] metres, faces [F, 3])`` in the evaluation
-            views' pose and frame, written to ``gt/mesh.npz`` (:data:`GT_MESH`, :func:`load_gt_mesh`).
-
-    Returns:
-        ``dst`` as a Path.
-    """
-    dst = Path(dst)
-    if gt_mesh is not None:
-        gt_v, gt_f = np.asarray(gt_mesh[0], np.float32), np.asarray(gt_mesh[1])
-        if gt_v.ndim != 2 or gt_v.shape[1] != 3 or gt_f.ndim != 2 or gt_f.shape[1] != 3 or not np.isfinite(gt_v).all() \
-                or gt_f.size == 0 or gt_f.min() < 0 or gt_f.max() >= len(gt_v):
-            raise ValueError(f"write_subject(): gt_mesh must be finite verts [V, 3] and faces [F, 3] indexing them, "
-                             f"got {gt_v.shape} and {gt_f.shape}")
-    splits: dict[str, Sequence[Frame]] = {"train": list(train_frames)}
-    if eval_frames:
-        splits["eval"] = list(eval_frames)
-    for k, v in (extra_splits or {}).items():
-        if k in splits:
-            raise ValueError(f"write_subject(): extra_splits must not repeat split {k!r}")
-        splits[k] = list(v)
-    _validate_for_write("write_subject", dst, meta, splits)
-    if dst.exists() and not overwrite:
-        raise FileExistsError(f"write_subject(): {dst} exists; pass overwrite=True to replace it")
-    with atomic_dir(dst) as tmp:
-        for split, frames in splits.items():
-            for i, fr in enumerate(frames):
-                _frame_files(fr, tmp / split / f"{i:04d}")
-        if gt_mesh is not None:
-            (tmp / GT_MESH).parent.mkdir(parents=True, exist_ok=True)
-            np.savez(tmp / GT_MESH, verts=gt_v, faces=gt_f.astype(np.int32))
-        (tmp / "subject.json").write_text(dumps(meta_to_json(meta)) + "\n")
-    return dst
-
-
 #: the true surface of a benchmark subject, relative to its folder (see :func:`write_subject`)
 GT_MESH = "gt/mesh.npz"
 
 
-def load_gt_mesh(subject_dir: str | os.PathLike) -> tuple[np.ndarray, np.ndarray] | None:
-    """The subject's true surface ``(verts float32 [V, 3] metres, faces int32 [F, 3])`` in the pose
-    and frame of its evaluation views, or None when the subject has none (real photos, or a
-    benchmark subject generated before the generator wrote it)."""
-    p = Path(subject_dir) / GT_MESH
-    if not p.is_file():
-        return None
-    with np.load(p) as z:
-        return z["verts"].astype(np.float32), z["faces"].astype(np.int32)
+# ----------------------------------------------------------------------------------------- batch
+def frames_to_batch(frames: Sequence[Frame], device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Stack frames into torch tensors for the optimizer.
+
+    All frames must have their images loaded and share one image size (frames of a subject may
+    differ in size; crop or resize them first, ``Cameras.crop/resize`` adjust ``K``), one J and one K.
+
+    Returns a dict (float32 tensors on ``device``; N frames, H x W pixels):
+        ``rgb [N, H, W, 3]``, ``mask [N, H, W, 1]``,
+        ``normal [N, H, W, 3]`` or None (no frame has one; zeros for frames without), ``has_normal [N]`` bool,
+        ``depth [N, H, W, 1]`` or None, ``has_depth [N]`` bool, ``depth_kind`` (str or None),
+        ``K [N, 3, 3]``, ``w2c [N, 4, 4]``, ``pose [N, J, 3]``, ``transl [N, 3]``, ``expression [N, K]``,
+        ``view [N, 3]`` (polar, azimuth, radius) or None unless every frame has one,
+        ``keypoints [N, P, 3]`` or None unless every frame has the same P,
+        ``cameras``: :class:`havefun.render.camera.Cameras`, ``names``: list of frame names.
+
+    Raises:
+        ValueError: empty input, images not loaded, or frames that cannot be stacked (the message says which).
+    """
+    frames = list(frames)
+    if not frames:
+        raise ValueError("frames_to_batch(): frames is empty")
+    for i, f in enumerate(frames):
+        if not isinstance(f, Frame):
+            raise TypeError(f"frames_to_batch(): frames[{i}] must be a Frame, got {type(f).__name__}")
+        if not f.has_images:
+            raise ValueError(f"frames_to_batch(): frame {f.name or i} has no images; load with load_images=True")
+    f0 = frames[0]
+    H, W = f0.rgb.shape[:2]
+    for f in frames[1:]:
+        if f.rgb.shape[:2] != (H, W):
+            raise ValueError(
+                f"frames_to_batch(): frames must share one image size to be stacked, got {W}x{H} ({f0.name}) and "
+                f"{f.rgb.shape[1]}x{f.rgb.shape[0]} ({f.name}); crop or resize them first (Cameras.crop/resize adjust K)"
+            )
+        if f.pose.shape != f0.pose.shape or f.expression.shape != f0.expression.shape:
+            raise ValueError(
+                f"frames_to_batch(): frames must share J and K, got pose {list(f0.pose.shape)} / expression "
+                f"{list(f0.expression.shape)} ({f0.name}) and {list(f.pose.shape)} / {list(f.expression.shape)} ({f.name})"
+            )
+    kinds = {f.depth_kind for f in frames if f.depth is not None}
+    if len(kinds) > 1:
+        raise ValueError(f"frames_to_batch(): frames mix depth kinds {sorted(kinds)}; use one kind per batch")
+
+    def stack(attr):
+        return torch.from_numpy(np.stack([getattr(f, attr) for f in frames])).to(device)
+
+    def optional(attr, channels):
+        present = [getattr(f, attr) is not None for f in frames]
+        if not any(present):
+            return None, torch.zeros(len(frames), dtype=torch.bool, device=device)
+        zeros = np.zeros((H, W, channels), np.float32)
+        t = torch.from_numpy(np.stack([getattr(f, attr) if p else zeros for f, p in zip(frames, present)]))
+        return t.to(device), torch.tensor(present, dtype=torch.bool, device=device)
+
+    normal, has_normal = optional("normal", 3)
+    depth, has_depth = optional("depth", 1)
+    view = None
+    if all(f.view is not None for f in frames):
+        view = torch.tensor([[f.view.polar, f.view.azimuth, f.view.radius] for f in frames], dtype=torch.float32,
+                            device=device)
+    keypoints = None
+    if all(f.keypoints is not None for f in frames) and len({f.keypoints.shape for f in frames}) == 1:
+        keypoints = stack("keypoints")
+    K, w2c = stack("K"), stack("w2c")
+    return {
+        "rgb": stack("rgb"),
+        "mask": stack("mask"),
+        "normal": normal,
+        "has_normal": has_normal,
+        "depth": depth,
+        "has_depth": has_depth,
+        "depth_kind": next(iter(kinds)) if kinds else None,
+        "K": K,
+        "w2c": w2c,
+        "pose": stack("pose"),
+        "transl": stack("transl"),
+        "expression": stack("expression"),
+        "view": view,
+        "keypoints": keypoints,
+        "cameras": Cameras(K=K, w2c=w2c, width=int(W), height=int(H)),
+        "names": [f.name for f in frames],
+    }
