@@ -29,9 +29,8 @@ from typing import Callable, Optional
 import numpy as np
 import torch
 
-from havefun.data.benchmark.poses import bend_axis, bone_direction, canonical_frames, compose_on_canonical
+from havefun.data.benchmark.poses import PoseBuilder, bend_axis, bone_direction
 from havefun.motion.motion import Motion, interpolate_keyframes
-from havefun.motion.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 __all__ = [
     "BODY_MOTIONS",
@@ -55,70 +54,6 @@ __all__ = [
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
 Z = np.array([0.0, 0.0, 1.0])
-
-
-# ------------------------------------------------------------------------------------------ builder
-class PoseBuilder:
-    """Compose anatomical rotations into one pose ``[J, 3]`` of ``model`` (float64 numpy inside).
-
-    ``rotate(bone, axis, angle)`` turns ``bone`` (and its subtree) about the world axis ``axis`` of
-    the canonical pose (carried by the posed parent, the convention of docs/BODY_MODELS.md), composed
-    after the rotations already on the bone; the result is composed on the model's canonical pose
-    (:func:`havefun.data.benchmark.poses.compose_on_canonical`: the rest pose for Anny, SMPL-X's A-pose).
-    Bones are named by the model's names or their reference (Anny) names (``model.find_bone``). ``bend(bone, toward, angle)`` turns the bone's rest
-    direction towards ``toward``; ``twist(bone, angle)`` turns about the bone itself.
-    """
-
-    def __init__(self, model, shape=None, joints: Optional[np.ndarray] = None):
-        self.names = list(model.joint_names)
-        self.parents = [int(p) for p in model.parents.tolist()]
-        self.lookup = model.bone_lookup() if hasattr(model, "bone_lookup") else {n: i for i, n in enumerate(self.names)}
-        canon_joints, self._acc, self._dc = canonical_frames(model, shape)
-        self.joints = canon_joints if joints is None else joints
-        self.rot = np.tile(np.eye(3), (len(self.names), 1, 1))
-
-    def reset(self) -> "PoseBuilder":
-        self.rot[:] = np.eye(3)
-        return self
-
-    def has(self, bone: str) -> bool:
-        return bone in self.lookup
-
-    def index(self, bone: str) -> int:
-        try:
-            return self.lookup[bone]
-        except KeyError:
-            raise ValueError(f"PoseBuilder: the model has no bone {bone!r} (nor an alias of it)") from None
-
-    def dir(self, bone: str) -> np.ndarray:
-        return bone_direction(self.joints, self.names, self.parents, self.names[self.index(bone)])
-
-    def head(self, bone: str) -> np.ndarray:
-        return self.joints[self.index(bone)]
-
-    def rotate(self, bone: str, axis: np.ndarray, angle: float) -> "PoseBuilder":
-        b = self.index(bone)
-        axis = np.asarray(axis, dtype=np.float64)
-        axis = axis / max(np.linalg.norm(axis), 1e-12)
-        r = rotvec_to_matrix(torch.from_numpy(axis * float(angle))).numpy()
-        self.rot[b] = r @ self.rot[b]
-        return self
-
-    def bend(self, bone: str, toward: np.ndarray, angle: float, direction: Optional[np.ndarray] = None) -> "PoseBuilder":
-        d = self.dir(bone) if direction is None else direction
-        return self.rotate(bone, bend_axis(d, np.asarray(toward, dtype=np.float64)), angle)
-
-    def twist(self, bone: str, angle: float) -> "PoseBuilder":
-        """Turn about the bone's own direction, applied before its other rotations (so a twist bone
-        folded into its parent by an alias, as SMPL-X's forearm twist, still twists the limb)."""
-        b = self.index(bone)
-        r = rotvec_to_matrix(torch.from_numpy(self.dir(bone) * float(angle))).numpy()
-        self.rot[b] = self.rot[b] @ r
-        return self
-
-    def pose(self) -> torch.Tensor:
-        """float32 ``[J, 3]`` axis-angle (the rotations composed on the canonical pose)."""
-        return matrix_to_rotvec(torch.from_numpy(compose_on_canonical(self.rot, self.parents, self._acc, self._dc))).float()
 
 
 def _smooth(x: float) -> float:

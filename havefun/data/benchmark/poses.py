@@ -20,10 +20,13 @@ from __future__ import annotations
 
 import math
 
+from typing import Optional
+
 import numpy as np
+import roma
 import torch
 
-__all__ = ["bone_direction", "bend_axis", "canonical_frames", "compose_on_canonical", "sample_body_pose", "sample_hand_pose", "sample_expression"]
+__all__ = ["PoseBuilder", "bone_direction", "bend_axis", "canonical_frames", "compose_on_canonical", "sample_body_pose", "sample_hand_pose", "sample_expression"]
 
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
@@ -99,19 +102,30 @@ def compose_on_canonical(motion_rot: np.ndarray, parents: list[int], acc: np.nda
     return out
 
 
-class _PoseBuilder:
-    """Anatomical rotations composed onto the canonical pose (see :func:`compose_on_canonical`).
+class PoseBuilder:
+    """Compose anatomical rotations into one pose ``[J, 3]`` of ``model`` (float64 numpy inside): the
+    benchmark's pose samplers and the built-in motions (:mod:`havefun.motion.library`) both build
+    their poses with it.
 
-    Bones are named by the model's own names or by their reference (Anny) names
-    (``model.find_bone``), so the samplers run on every backend.
+    ``rotate(bone, axis, angle)`` turns ``bone`` (and its subtree) about the world axis ``axis`` of
+    the canonical pose (carried by the posed parent, the convention of docs/BODY_MODELS.md), composed
+    after the rotations already on the bone; the result is composed on the model's canonical pose
+    (:func:`havefun.data.benchmark.poses.compose_on_canonical`: the rest pose for Anny, SMPL-X's A-pose).
+    Bones are named by the model's names or their reference (Anny) names (``model.find_bone``). ``bend(bone, toward, angle)`` turns the bone's rest
+    direction towards ``toward``; ``twist(bone, angle)`` turns about the bone itself.
     """
 
-    def __init__(self, model, shape=None):
+    def __init__(self, model, shape=None, joints: Optional[np.ndarray] = None):
         self.names = list(model.joint_names)
         self.parents = [int(p) for p in model.parents.tolist()]
         self.lookup = model.bone_lookup() if hasattr(model, "bone_lookup") else {n: i for i, n in enumerate(self.names)}
-        self.joints, self._acc, self._dc = canonical_frames(model, shape)
-        self.pose = np.zeros((len(self.names), 3))  # the motion rotations M_b (axis-angle)
+        canon_joints, self._acc, self._dc = canonical_frames(model, shape)
+        self.joints = canon_joints if joints is None else joints
+        self.rot = np.tile(np.eye(3), (len(self.names), 1, 1))
+
+    def reset(self) -> "PoseBuilder":
+        self.rot[:] = np.eye(3)
+        return self
 
     def has(self, bone: str) -> bool:
         return bone in self.lookup
@@ -120,34 +134,37 @@ class _PoseBuilder:
         try:
             return self.lookup[bone]
         except KeyError:
-            raise ValueError(f"pose sampler: the model has no bone {bone!r} (nor an alias of it)") from None
+            raise ValueError(f"PoseBuilder: the model has no bone {bone!r} (nor an alias of it)") from None
 
     def dir(self, bone: str) -> np.ndarray:
         return bone_direction(self.joints, self.names, self.parents, self.names[self.index(bone)])
 
-    def rotate(self, bone: str, axis: np.ndarray, angle: float) -> None:
-        """Compose a rotation (world axes of the canonical pose) onto ``bone``'s pose."""
+    def head(self, bone: str) -> np.ndarray:
+        return self.joints[self.index(bone)]
+
+    def rotate(self, bone: str, axis: np.ndarray, angle: float) -> "PoseBuilder":
         b = self.index(bone)
-        r_old = _rotvec_to_matrix(self.pose[b])
-        r_new = _rotvec_to_matrix(axis * angle) @ r_old
-        self.pose[b] = _matrix_to_rotvec(r_new)
+        axis = np.asarray(axis, dtype=np.float64)
+        axis = axis / max(np.linalg.norm(axis), 1e-12)
+        r = roma.rotvec_to_rotmat(torch.from_numpy(axis * float(angle))).numpy()
+        self.rot[b] = r @ self.rot[b]
+        return self
 
-    def bend(self, bone: str, toward: np.ndarray, angle: float) -> None:
-        self.rotate(bone, bend_axis(self.dir(bone), toward), angle)
+    def bend(self, bone: str, toward: np.ndarray, angle: float, direction: Optional[np.ndarray] = None) -> "PoseBuilder":
+        d = self.dir(bone) if direction is None else direction
+        return self.rotate(bone, bend_axis(d, np.asarray(toward, dtype=np.float64)), angle)
 
-    def twist(self, bone: str, angle: float) -> None:
-        """Turn ``bone`` about its own (canonical) direction, applied before its other rotations, so
-        a twist bone folded into its parent by an alias (SMPL-X has no upper-arm twist bone) still
-        twists the limb about itself."""
+    def twist(self, bone: str, angle: float) -> "PoseBuilder":
+        """Turn about the bone's own direction, applied before its other rotations (so a twist bone
+        folded into its parent by an alias, as SMPL-X's forearm twist, still twists the limb)."""
         b = self.index(bone)
-        self.pose[b] = _matrix_to_rotvec(_rotvec_to_matrix(self.pose[b]) @ _rotvec_to_matrix(self.dir(bone) * angle))
+        r = roma.rotvec_to_rotmat(torch.from_numpy(self.dir(bone) * float(angle))).numpy()
+        self.rot[b] = self.rot[b] @ r
+        return self
 
-    def tensor(self) -> torch.Tensor:
-        if self._acc is None:
-            return torch.from_numpy(self.pose).float()
-        m = np.stack([_rotvec_to_matrix(v) for v in self.pose])
-        d = compose_on_canonical(m, self.parents, self._acc, self._dc)
-        return torch.from_numpy(np.stack([_matrix_to_rotvec(r) for r in d])).float()
+    def pose(self) -> torch.Tensor:
+        """float32 ``[J, 3]`` axis-angle (the rotations composed on the canonical pose)."""
+        return roma.rotmat_to_rotvec(torch.from_numpy(compose_on_canonical(self.rot, self.parents, self._acc, self._dc))).float()
 
 
 def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
@@ -176,7 +193,7 @@ BODY_ARCHETYPES = ("stand", "walk", "reach", "wave", "squat", "lean", "arms_out"
 
 def sample_body_pose(model, rng: np.random.Generator, shape=None, archetype: str | None = None) -> tuple[torch.Tensor, str]:
     """A plausible random body pose ``[J, 3]`` (and the archetype it came from)."""
-    pb = _PoseBuilder(model, shape)
+    pb = PoseBuilder(model, shape)
     arch = archetype or str(rng.choice(BODY_ARCHETYPES))
     if arch not in BODY_ARCHETYPES:
         raise ValueError(f"sample_body_pose(): unknown archetype {arch!r}; choose from {BODY_ARCHETYPES}")
@@ -240,7 +257,7 @@ def sample_body_pose(model, rng: np.random.Generator, shape=None, archetype: str
         pb.rotate(bone, Y, yaw * share)
         pb.rotate(bone, X, pitch * share)
         pb.rotate(bone, Z, roll * share)
-    return pb.tensor(), arch
+    return pb.pose(), arch
 
 
 def sample_hand_pose(model, rng: np.random.Generator, palm_dir: torch.Tensor, shape=None) -> torch.Tensor:
@@ -249,7 +266,7 @@ def sample_hand_pose(model, rng: np.random.Generator, palm_dir: torch.Tensor, sh
     ``palm_dir [3]``: the direction the palm of the canonical hand faces (fingers curl towards it).
     Wrist turns come from the root rotation and the camera, which the caller samples.
     """
-    pb = _PoseBuilder(model, shape)
+    pb = PoseBuilder(model, shape)
     palm = palm_dir.detach().cpu().double().numpy()
     u = lambda a, b: float(rng.uniform(a, b))  # noqa: E731
     style = str(rng.choice(["open", "relaxed", "point", "spread", "half"]))
@@ -281,7 +298,7 @@ def sample_hand_pose(model, rng: np.random.Generator, palm_dir: torch.Tensor, sh
     d = pb.dir(root)
     pb.rotate(root, np.cross(palm, d) / max(np.linalg.norm(np.cross(palm, d)), 1e-9), u(-0.35, 0.35))
     pb.rotate(root, palm / np.linalg.norm(palm), u(-0.2, 0.2))
-    return pb.tensor()
+    return pb.pose()
 
 
 def sample_expression(num_expr: int, rng: np.random.Generator, active: int = 4, scale: float = 0.6) -> torch.Tensor:
