@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import roma
 import torch
 
-from havefun.body.base import relative_transforms
+from havefun.body.base import linear_blend_skinning, relative_transforms
 
 __all__ = ["capsule_mesh", "icosphere", "SyntheticLimbModel", "ModelOutput"]
 
@@ -172,6 +172,5 @@ class SyntheticLimbModel(torch.nn.Module):
         rest = self.rest_verts.to(dtype)[None].expand(b, -1, -1)
         if expression is not None and self.expr_dirs.shape[-1]:
             rest = rest + torch.einsum("vck,bk->bvc", self.expr_dirs.to(dtype), expression.to(dtype))
-        a = torch.einsum("vj,bjrc->bvrc", self.skin_weights.to(dtype), rest_rel)
-        verts = (a[..., :3, :3] @ rest[..., None]).squeeze(-1) + a[..., :3, 3]
+        verts = linear_blend_skinning(rest, self.skin_weights.to(dtype), rest_rel)
         return ModelOutput(vertices=verts, bone_transforms=rest_rel, rest_vertices=rest)
