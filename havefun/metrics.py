@@ -37,6 +37,8 @@ import torch
 from havefun.io import write_json_atomic
 from havefun.losses import ssim_per_image
 from havefun.lpips import MIN_SIZE as LPIPS_MIN_SIZE, load_lpips, lpips_distance, lpips_status
+from havefun.geometry import TemplateMesh
+from havefun.geometry.skinning import closest_faces
 
 __all__ = [
     "psnr",
@@ -428,9 +430,6 @@ def sample_surface(mesh, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]
 def surface_distances(points: np.ndarray, mesh) -> tuple[np.ndarray, np.ndarray]:
     """Distance from each point ``[N, 3]`` to the closest point of the triangle mesh (exact
     point-to-triangle, Warp's BVH query) and the unit normal of that closest triangle."""
-    from havefun.geometry import TemplateMesh
-    from havefun.geometry.skinning import closest_faces
-
     v = torch.from_numpy(np.asarray(mesh.vertices, np.float32))
     f = torch.from_numpy(np.asarray(mesh.faces, np.int64))
     fi, bary = closest_faces(torch.from_numpy(np.asarray(points, np.float32)), TemplateMesh(v, f))

@@ -18,6 +18,8 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence
 
+from havefun.io import atomic_path
+
 __all__ = ["read_losses", "loss_curve_svg", "main"]
 
 #: columns of losses.csv that are not loss terms
@@ -102,8 +104,6 @@ def loss_curve_svg(steps: Sequence[float], series: dict[str, Sequence[float]], t
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    from havefun.io import atomic_path
-
     p = argparse.ArgumentParser(prog="python -m havefun.plots", description=__doc__.split("\n\n")[0])
     p.add_argument("losses", help="a reconstruction's losses.csv")
     p.add_argument("out", help="the SVG to write")

@@ -35,6 +35,8 @@ from typing import Optional
 
 from omegaconf import MISSING
 
+from havefun.io import atomic_path
+from havefun.io.signals import exit_on_sigterm
 from havefun.variants import ABLATIONS, parse_variant
 
 __all__ = ["TablesConfig", "PAPER", "TABLES", "METRICS", "make_table", "make_tables", "paired", "t975", "reading", "main"]
@@ -682,8 +684,6 @@ def publish(results: str, root: str) -> list[Path]:
     ``root``/README.md (:func:`readme_block`). Returns the files written."""
     import shutil
 
-    from havefun.io import atomic_path
-
     res, root = Path(results), Path(root)
     src, dst = res / "tables", root / "docs" / "results"
     page = res / "RESULTS.md"
@@ -714,8 +714,6 @@ def publish(results: str, root: str) -> list[Path]:
 
 
 def _write_csv(path: Path, rows: list[dict], default_keys=("row",)) -> None:
-    from havefun.io import atomic_path
-
     keys: list = []
     for r in rows:
         keys += [k for k in r if k not in keys]
@@ -734,8 +732,6 @@ PAIR_KEYS = ("table", "pair", "dataset", "a", "b", "kind", "shots", "metric", "n
 def write_table(cfg: TablesConfig) -> tuple[Path, Path]:
     """Write the table's Markdown and CSV (and for the result tables the per-subject CSV
     ``<stem>.subjects.csv`` and the paired differences ``<stem>.pairs.csv``); returns (md, csv)."""
-    from havefun.io import atomic_path
-
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.table == "publish":  # inputs: [the run's results folder]; out_dir: the checkout
@@ -769,8 +765,6 @@ _register()
 
 
 def main() -> None:
-    from havefun.io.signals import exit_on_sigterm
-
     exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
     import hydra
     from omegaconf import OmegaConf

@@ -37,6 +37,9 @@ import torch.nn.functional as F
 
 from havefun.body.base import ParametricModel
 from havefun.io.atomic import atomic_path
+from havefun.body._anny_fast import fast_target_reader
+from havefun.body._build import Progress, exclusive
+from havefun.io import write_json_atomic
 
 __all__ = [
     "AnnyModel",
@@ -181,8 +184,6 @@ def build_anny(kind: str, skinning_method: str = "lbs"):
     time: ~1 min and ~1.5 GB written to ``ANNY_CACHE_DIR``; seconds afterwards)."""
     _check_kind("build_anny()", kind)
     import anny
-
-    from havefun.body._anny_fast import fast_target_reader
 
     cfg = _ANNY_CONFIG[kind]
     with fast_target_reader():  # Anny's per-line target parsing is ~90 % of a first build
@@ -382,8 +383,6 @@ def _build_estimate(kind: str, cache_dir: Optional[os.PathLike]) -> tuple[float,
 
 
 def _record_build_time(kind: str, cache_dir: Optional[os.PathLike], seconds: float) -> None:
-    from havefun.io import write_json_atomic
-
     path = _cache_base(cache_dir) / "anny_build_times.json"
     try:
         rec = json.loads(path.read_text())
@@ -409,8 +408,6 @@ def build_lock(cache_dir: Optional[os.PathLike] = None, task: str = "building an
     ~1.5 GB cache, so processes that share it build one at a time whatever the kind and whatever
     their asset folder; a waiting process finds its asset written when it gets the lock.
     (``cache_dir`` is the asset folder, unused for the lock; kept for the callers' symmetry.)"""
-    from havefun.body._build import exclusive
-
     return exclusive(anny_cache_dir() / BUILD_LOCK, task, **kw)
 
 
@@ -418,8 +415,6 @@ def build_and_save(kind: str, cache_dir: Optional[os.PathLike] = None, *, stream
     """Build Anny, export the ``kind`` asset and write it, reporting progress (numbered steps, and
     every ``every`` seconds the elapsed time and an estimate of the time left) on ``stream``
     (default stderr). Call it holding :func:`build_lock`. Returns the asset's path."""
-    from havefun.body._build import Progress
-
     _check_kind("build_and_save()", kind)
     est, basis = _build_estimate(kind, cache_dir)
     path = asset_path(kind, cache_dir)

@@ -36,6 +36,7 @@ import torch
 
 from havefun.body.base import ParametricModel, axis_angle_to_matrix
 from havefun.body.smpl_files import ModelFileError, check_shape, read_model_file
+from havefun.body.anny_model import default_cache_dir
 
 __all__ = [
     "SMPLXModel",
@@ -103,8 +104,6 @@ def default_model_dir() -> Path:
     env = os.environ.get("HAVEFUN_MODEL_DIR")
     if env:
         return Path(env).expanduser()
-    from havefun.body.anny_model import default_cache_dir
-
     return default_cache_dir() / "models"
 
 

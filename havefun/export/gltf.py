@@ -42,6 +42,11 @@ import numpy as np
 import torch
 
 from havefun.export.bake import BakedTexture, resolve_texture
+from havefun.body.base import rigid_inverse
+from havefun.io import atomic_path
+from havefun.motion.motion import Motion
+from havefun.motion.rotations import quat_continuous, rotvec_to_quat
+from havefun.render import vertex_normals
 
 __all__ = ["export_glb", "GlbSummary", "read_glb", "accessor_data", "split_uv_seams", "top_k_weights"]
 
@@ -189,8 +194,6 @@ def top_k_weights(W: np.ndarray, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _unit_normals(verts: torch.Tensor, faces: torch.Tensor) -> np.ndarray:
-    from havefun.render import vertex_normals
-
     n = vertex_normals(verts.detach().double().cpu(), faces.detach().cpu()).numpy()
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.where(ln > 1e-9, n / np.maximum(ln, 1e-12), np.array([0.0, 1.0, 0.0]))
@@ -199,8 +202,6 @@ def _unit_normals(verts: torch.Tensor, faces: torch.Tensor) -> np.ndarray:
 
 
 def _quat_track(pose_tj3: torch.Tensor) -> np.ndarray:
-    from havefun.motion.rotations import quat_continuous, rotvec_to_quat
-
     q = quat_continuous(rotvec_to_quat(pose_tj3.double()), dim=0)
     q = q / q.norm(dim=-1, keepdim=True)
     return q.float().numpy()
@@ -243,9 +244,6 @@ def export_glb(
     Returns:
         a :class:`GlbSummary`.
     """
-    from havefun.io import atomic_path
-    from havefun.motion.motion import Motion
-
     fn = "export_glb()"
     for m in motions:
         if not isinstance(m, Motion):
@@ -329,8 +327,6 @@ def export_glb(
     ibm = np.tile(np.eye(4, dtype=np.float64), (J, 1, 1))
     ibm[:, :3, 3] = -heads
     if bool(canon.any()):  # IBM_b = translate(-h_b) · T_b(θ_c)^-1
-        from havefun.body.base import rigid_inverse
-
         with torch.no_grad():
             t_c, _ = model.bone_transforms(canon[None].to(model.device, model.dtype), shape=sh)
         ibm = ibm @ rigid_inverse(t_c[0].double().cpu()).numpy()

@@ -15,6 +15,8 @@ import numpy as np
 import torch
 
 from havefun.export.bake import BakedTexture, resolve_texture
+from havefun.io import atomic_path
+from havefun.render import vertex_normals
 
 __all__ = ["export_obj", "read_obj"]
 
@@ -37,9 +39,6 @@ def export_obj(
     Returns:
         ``{"obj": path, "mtl": path, "png": path}`` (``png`` absent without a colour source).
     """
-    from havefun.io import atomic_path
-    from havefun.render import vertex_normals
-
     path = Path(path)
     if path.suffix.lower() != ".obj":
         raise ValueError(f"export_obj(): path must end in .obj, got {path}")

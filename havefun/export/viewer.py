@@ -27,6 +27,8 @@ import shutil
 from pathlib import Path
 from typing import Optional
 
+from havefun.io import atomic_path
+
 __all__ = ["find_three", "three_version", "write_viewer", "ThreeNotFoundError", "VENDORED_THREE"]
 
 VENDORED_THREE = Path(__file__).resolve().parent / "three"  # the copy of three.js that ships with the package
@@ -298,8 +300,6 @@ def write_viewer(glb_path, html_path=None, *, three_dir=None, embed: bool = True
     Raises:
         ThreeNotFoundError: ``three_dir`` / ``$HAVEFUN_THREE_DIR`` holds no three.js.
     """
-    from havefun.io import atomic_path
-
     glb_path = Path(glb_path)
     if not glb_path.is_file():
         raise FileNotFoundError(f"write_viewer(): no GLB at {glb_path}")

@@ -184,7 +184,7 @@ def require_arguments(app: str, keys: Sequence[str], argv: Sequence[str] | None 
                                                           "--config-dir") for f in flags):
         check_overrides(app, config, [a for a in argv if not a.startswith("-")])
     if run_dir is not None and given.get(run_dir) and "${" not in given[run_dir]:
-        from havefun.io.atomic import ensure_dir
+        from havefun.io.atomic import ensure_dir  # at call time: io.atomic imports this module
 
         with one_line_errors(app):
             ensure_dir(given[run_dir].strip("'\""), writable=True)

@@ -23,7 +23,7 @@ import os
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
-from havefun.io.atomic import remove_stale_temporaries
+from havefun.io.atomic import _TEMPORARY, remove_stale_temporaries
 from havefun.io.errors import OutputError
 
 __all__ = ["OutDirError", "check_out_dir"]
@@ -38,8 +38,6 @@ def _resolve(p) -> Path:
 
 
 def _is_temporary(name: str) -> bool:
-    from havefun.io.atomic import _TEMPORARY
-
     return _TEMPORARY.match(name) is not None
 
 

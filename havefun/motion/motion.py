@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from havefun.motion.rotations import quat_canonical, quat_to_rotvec, rotvec_to_quat, slerp
+from havefun.io import atomic_path
 
 __all__ = ["Motion", "interpolate_keyframes", "check_pose_validity"]
 
@@ -173,8 +174,6 @@ class Motion:
     # ------------------------------------------------------------------ files
     def save(self, path) -> Path:
         """Write the motion as ``.npz`` (atomically): arrays plus names and fps."""
-        from havefun.io import atomic_path
-
         path = Path(path)
         arrays = dict(
             format=np.array("havefun-motion"),

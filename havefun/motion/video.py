@@ -19,6 +19,8 @@ import torch
 
 from havefun.motion.drive import DrivableMesh
 from havefun.motion.motion import Motion
+from havefun.io import atomic_path
+from havefun.render import Cameras, intrinsics_from_fov, look_at, render_mesh, spherical_to_cartesian
 
 __all__ = [
     "fit_cameras",
@@ -55,8 +57,6 @@ def fit_cameras(
     Azimuth 0 looks at the front of a canonical body (+Z), polar is measured from +Y (90 = the
     horizon). Returns :class:`havefun.render.Cameras` with one camera per azimuth.
     """
-    from havefun.render import Cameras, intrinsics_from_fov, look_at, spherical_to_cartesian
-
     pts = points.detach().reshape(-1, 3).float().cpu()
     if pts.shape[0] == 0 or not bool(torch.isfinite(pts).all()):
         raise ValueError(f"fit_cameras(): points must be a non-empty finite [N, 3] tensor, got {tuple(points.shape)}")
@@ -97,8 +97,6 @@ def render_frames(
 
     Returns uint8 ``[T, H, W, 3]`` images.
     """
-    from havefun.render import render_mesh
-
     if verts_tv3.ndim != 3 or verts_tv3.shape[1:] != mesh.verts.shape:
         raise ValueError(f"render_frames(): verts must be [T, V={mesh.num_verts}, 3], got {tuple(verts_tv3.shape)}")
     T = verts_tv3.shape[0]
@@ -153,8 +151,6 @@ def write_video(frames: np.ndarray, path, fps: float, quality: int = 8) -> Path:
     H and W should be multiples of 16 (the encoder's macroblock; others are padded by ffmpeg).
     """
     import imageio.v2 as imageio
-
-    from havefun.io import atomic_path
 
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"write_video(): frames must be uint8 [T, H, W, 3], got {frames.dtype} {frames.shape}")
@@ -276,8 +272,6 @@ def contact_sheet(
     sheet = np.concatenate(lines, 0)
     if path is not None:
         import imageio.v3 as iio
-
-        from havefun.io import atomic_path
 
         with atomic_path(Path(path)) as tmp:
             iio.imwrite(tmp, sheet)

@@ -52,6 +52,7 @@ class _FaceNormalAccFn(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, verts, faces):
+        # Warp loads at the first Warp launch (as in rasterize._wp()): the torch backend does not need it
         from havefun import _warp
         from havefun.render._normals_wp import ACC_KERNELS
 
