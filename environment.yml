@@ -16,7 +16,6 @@ dependencies:
       - "anny>=0.6.2,<0.7"
       - "roma>=1.5"
       - "trimesh>=4.0"
-      - "kornia>=0.7"
       - "opencv-contrib-python-headless>=4.8"
       - "hydra-core>=1.3,<1.4"
       - "omegaconf>=2.3"
