@@ -27,6 +27,8 @@ import types
 from pathlib import Path
 
 import numpy as np
+import roma
+import torch
 
 from havefun.body.smpl_model import MANO_JOINT_NAMES, MANO_PARENTS, SMPLX_JOINT_NAMES, SMPLX_PARENTS
 
@@ -35,9 +37,7 @@ __all__ = ["write_synthetic_smplx", "write_synthetic_mano", "MANO_NATIVE_ROTATIO
 
 def _rot(axis, angle) -> np.ndarray:
     k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    return roma.rotvec_to_rotmat(torch.from_numpy(k / np.linalg.norm(k) * angle)).numpy()
 
 
 MANO_NATIVE_ROTATION = _rot((0.3, 1.0, 0.2), 2.0)  # our wrist frame -> the synthetic file's coordinates

@@ -18,8 +18,6 @@ free of strong self-occlusion, as the paper's benchmark requires.
 
 from __future__ import annotations
 
-import math
-
 from typing import Optional
 
 import numpy as np
@@ -168,24 +166,13 @@ class PoseBuilder:
 
 
 def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
-    th = np.linalg.norm(v)
-    if th < 1e-12:
-        return np.eye(3)
-    k = v / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+    """float64 ``[3] -> [3, 3]`` (numpy in and out; ``roma.rotvec_to_rotmat``)."""
+    return roma.rotvec_to_rotmat(torch.from_numpy(np.asarray(v, np.float64))).numpy()
 
 
 def _matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
-    th = math.acos(c)
-    if th < 1e-9:
-        return np.zeros(3)
-    if math.pi - th < 1e-6:
-        # near pi: axis from the symmetric part
-        w, v = np.linalg.eigh((R + R.T) / 2)
-        return v[:, np.argmax(w)] * th
-    return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) * th / (2 * math.sin(th))
+    """float64 ``[3, 3] -> [3]``, angle in ``[0, π]`` (numpy in and out; ``roma.rotmat_to_rotvec``)."""
+    return roma.rotmat_to_rotvec(torch.from_numpy(np.asarray(R, np.float64))).numpy()
 
 
 BODY_ARCHETYPES = ("stand", "walk", "reach", "wave", "squat", "lean", "arms_out", "step")
