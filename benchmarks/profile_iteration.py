@@ -150,11 +150,12 @@ def build(subject: str, kind: str, shots: int, overrides: list[str]):
 def setup(cfg):
     """Everything ``havefun.reconstruct.reconstruct`` builds before its loop (the same calls)."""
     import havefun.reconstruct as R
+    from havefun.app import resolve_device
     from havefun.avatar import Avatar
     from havefun.data import load_subject
     from havefun.losses import Perceptual
 
-    device = R.resolve_device(cfg.device)
+    device = resolve_device(cfg.device)
     if device.type == "cpu" and cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))
     subject = load_subject(cfg.data.subject_dir, shots=cfg.data.shots, splits=("train",))

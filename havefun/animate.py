@@ -42,6 +42,8 @@ from typing import Optional
 import torch
 from omegaconf import MISSING
 
+from havefun.app import hydra_app, resolve_device
+from havefun.geometry import EmptySurfaceError
 from havefun.geometry.drivable import DrivableMesh
 
 __all__ = ["AnimateConfig", "drivable_mesh", "frame_motion", "load_motions", "animate", "main"]
@@ -74,15 +76,6 @@ class AnimateConfig:
     model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
     batch_size: int = 32  # frames per LBS batch
     render_batch: int = 4  # frames per rasterizer call
-
-
-def _register() -> None:
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="animate_schema", node=AnimateConfig)
-
-
-_register()
 
 
 def drivable_mesh(avatar, color: str = "field", name: str = "avatar") -> DrivableMesh:
@@ -230,7 +223,6 @@ def animate(cfg: AnimateConfig) -> dict:
     from havefun.io import atomic_dir, check_out_dir, ensure_dir, write_json_atomic
     from havefun.motion import contact_sheet, render_frames, render_motion, write_video
     from havefun.motion.video import fit_cameras
-    from havefun.reconstruct import resolve_device
 
     t_start = time.perf_counter()
     _validate(cfg)
@@ -366,25 +358,9 @@ def animate(cfg: AnimateConfig) -> dict:
     return summary
 
 
-def main() -> None:
-    from havefun.io import one_line_errors, require_arguments
-    from havefun.io.signals import exit_on_sigterm
-
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("animate", ["run_dir"], example="run_dir=results/reconstruct/RUN", config="animate")
-    import hydra
-    from omegaconf import OmegaConf
-
-    from havefun.geometry import EmptySurfaceError
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="animate")
-    def _app(cfg) -> None:
-        from havefun.reconstruct import ReconstructionError
-
-        with one_line_errors("animate", (EmptySurfaceError, ReconstructionError)):
-            animate(OmegaConf.to_object(cfg))
-
-    _app()
+@hydra_app("animate", schema=AnimateConfig, required=("run_dir",), example="run_dir=results/reconstruct/RUN", errors=(EmptySurfaceError,))
+def main(cfg: AnimateConfig) -> None:
+    animate(cfg)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from havefun.app import hydra_app, resolve_device
 from havefun.config import EvaluateConfig, register_configs
 
 __all__ = ["evaluate", "unseen_views", "geometry_of", "REF_SHOTS", "main"]
@@ -96,7 +97,6 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     from havefun.data import load_subject
     from havefun.io import atomic_dir
     from havefun.metrics import evaluate_views, image_grid, write_metrics_json
-    from havefun.reconstruct import resolve_device
 
     from havefun.io import check_out_dir, ensure_dir
 
@@ -162,27 +162,10 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     return metrics
 
 
-register_configs()
-
-
-def main() -> None:
-    from havefun.io import one_line_errors, require_arguments
-    from havefun.io.signals import exit_on_sigterm
-
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("evaluate", ["run_dir"], example="run_dir=results/reconstruct/RUN", config="evaluate")
-    import hydra
-    from omegaconf import OmegaConf
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="evaluate")
-    def _app(cfg) -> None:
-        from havefun.reconstruct import ReconstructionError
-
-        with one_line_errors("evaluate", (ReconstructionError,)):
-            m = evaluate(OmegaConf.to_object(cfg))
-        print(json.dumps({k: v for k, v in m.items() if not isinstance(v, (list, dict))}, indent=1, default=str))
-
-    _app()
+@hydra_app("evaluate", register=register_configs, required=("run_dir",), example="run_dir=results/reconstruct/RUN")
+def main(cfg: EvaluateConfig) -> None:
+    m = evaluate(cfg)
+    print(json.dumps({k: v for k, v in m.items() if not isinstance(v, (list, dict))}, indent=1, default=str))
 
 
 if __name__ == "__main__":

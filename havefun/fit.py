@@ -11,12 +11,13 @@ leaves an earlier subject as it was (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, fields
 from typing import Optional
 
 from omegaconf import MISSING
 
+from havefun.app import hydra_app
+from havefun.data import DatasetError
 from havefun.fitting.fit import FitConfig
 
 __all__ = ["FitAppConfig", "main"]
@@ -47,32 +48,10 @@ def run(cfg: FitAppConfig):
     return out
 
 
-def _register():
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="fit_schema", node=FitAppConfig)
-
-
-_register()
-
-
-def main() -> None:
-    from havefun.io import one_line_errors, require_arguments
-    from havefun.io.signals import exit_on_sigterm
-
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("fit", ["preprocessed", "subject_dir"], example="preprocessed=OUT subject_dir=SUBJECT kind=body", config="fit")
-    import hydra
-    from omegaconf import OmegaConf
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="fit")
-    def _app(cfg) -> None:
-        from havefun.data import DatasetError
-
-        with one_line_errors("fit", (DatasetError,)):
-            run(OmegaConf.to_object(cfg))
-
-    _app()
+@hydra_app("fit", schema=FitAppConfig, required=("preprocessed", "subject_dir"),
+           example="preprocessed=OUT subject_dir=SUBJECT kind=body", errors=(DatasetError,))
+def main(cfg: FitAppConfig) -> None:
+    run(cfg)
 
 
 if __name__ == "__main__":

@@ -14,12 +14,13 @@ subject there as it was (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 from typing import Optional
 
 from omegaconf import MISSING
 
+from havefun.app import hydra_app
+from havefun.body import ModelFileError
 from havefun.config import ModelOptions
 
 __all__ = ["GenerateConfig", "main"]
@@ -64,32 +65,10 @@ def generate(cfg: GenerateConfig):
     return generate_subject(model, cfg.kind, subject_seed(cfg.split, cfg.index), cfg.out_dir, bcfg, name=name, overwrite=cfg.overwrite)
 
 
-def _register():
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
-
-
-_register()
-
-
-def main() -> None:
-    from havefun.io import one_line_errors, require_arguments
-    from havefun.io.signals import exit_on_sigterm
-
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("generate", ["kind", "out_dir"], example="kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000", config="generate")
-    import hydra
-    from omegaconf import OmegaConf
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="generate")
-    def _app(cfg) -> None:
-        from havefun.body import ModelFileError
-
-        with one_line_errors("generate", (ModelFileError,)):
-            print(generate(OmegaConf.to_object(cfg)))
-
-    _app()
+@hydra_app("generate", schema=GenerateConfig, required=("kind", "out_dir"),
+           example="kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000", errors=(ModelFileError,))
+def main(cfg: GenerateConfig) -> None:
+    print(generate(cfg))
 
 
 if __name__ == "__main__":

@@ -17,7 +17,9 @@ from dataclasses import dataclass, fields
 
 from omegaconf import MISSING
 
+from havefun.app import hydra_app
 from havefun.data.photos import PreprocessConfig
+from havefun.data.photos.mediapipe_env import MediapipeEnvError
 
 __all__ = ["PreprocessAppConfig", "main"]
 
@@ -44,32 +46,10 @@ def run(cfg: PreprocessAppConfig):
     return results
 
 
-def _register():
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="preprocess_schema", node=PreprocessAppConfig)
-
-
-_register()
-
-
-def main() -> None:
-    from havefun.io import one_line_errors, require_arguments
-    from havefun.io.signals import exit_on_sigterm
-
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    require_arguments("preprocess", ["photos", "out_dir"], example="photos=ALBUM out_dir=results/photos/me/preprocessed kind=body", config="preprocess")
-    import hydra
-    from omegaconf import OmegaConf
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="preprocess")
-    def _app(cfg) -> None:
-        from havefun.data.photos.mediapipe_env import MediapipeEnvError
-
-        with one_line_errors("preprocess", (MediapipeEnvError,)):
-            run(OmegaConf.to_object(cfg))
-
-    _app()
+@hydra_app("preprocess", schema=PreprocessAppConfig, required=("photos", "out_dir"),
+           example="photos=ALBUM out_dir=results/photos/me/preprocessed kind=body", errors=(MediapipeEnvError,))
+def main(cfg: PreprocessAppConfig) -> None:
+    run(cfg)
 
 
 if __name__ == "__main__":

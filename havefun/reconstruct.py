@@ -38,9 +38,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from havefun.app import hydra_app, resolve_device
 from havefun.config import ReconstructConfig, register_configs, validate_reconstruct
 
-__all__ = ["reconstruct", "ReconstructionError", "main", "resolve_device", "prepare_views", "crop_views", "load_parametric_model",
+__all__ = ["reconstruct", "ReconstructionError", "main", "prepare_views", "crop_views", "load_parametric_model",
            "check_subject_model", "optimizer_groups", "run_fingerprint", "NOT_HASHED", "RESUME_MODES"]
 
 #: config keys that do not change what a run computes: left out of the checkpoint's config hash
@@ -58,14 +59,6 @@ RUN_FILES = ("checkpoint.pt", "config.yaml", *FINAL_ARTIFACTS, "eval", "animate"
 
 class ReconstructionError(RuntimeError):
     """The run cannot go on (NaN loss, empty surface, bad input); the message says why."""
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ReconstructionError(f"device={name} requested but CUDA is not available")
-    return torch.device(name)
 
 
 def _resize(img: torch.Tensor, size: int, mode: str) -> torch.Tensor:
@@ -635,40 +628,18 @@ def _write_losses(path: Path, rows: list[dict]) -> None:
 
 
 # ------------------------------------------------------------------------------------------ Hydra app
-register_configs()
+# out_dir is Hydra's run folder: without it Hydra fails while resolving hydra.run.dir
+@hydra_app("reconstruct", register=register_configs, required=("out_dir", "data.subject_dir"),
+           example="data.subject_dir=SUBJECT out_dir=results/run", run_dir="out_dir", errors=(ReconstructionError,))
+def main(cfg: ReconstructConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
-
-def _hydra_main():
-    import hydra
-    from omegaconf import OmegaConf
-
-    from havefun.io import one_line_errors
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="reconstruct")
-    def _app(cfg) -> None:
-        from hydra.core.hydra_config import HydraConfig
-        from hydra.types import RunMode
-
-        with one_line_errors("reconstruct", (ReconstructionError,)):
-            obj = OmegaConf.to_object(cfg)
-            hc = HydraConfig.get()
-            if hc.mode == RunMode.MULTIRUN:  # each job of a sweep gets its own run folder: out_dir/<overrides>
-                obj.out_dir = hc.runtime.output_dir
-                obj.tag = obj.tag or hc.job.override_dirname
-            run = reconstruct(obj)
-        print(run)
-
-    return _app
-
-
-def main() -> None:
-    from havefun.io import require_arguments
-    from havefun.io.signals import exit_on_sigterm
-
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    # out_dir is Hydra's run folder: without it Hydra fails while resolving hydra.run.dir
-    require_arguments("reconstruct", ["out_dir", "data.subject_dir"], example="data.subject_dir=SUBJECT out_dir=results/run", run_dir="out_dir", config="reconstruct")
-    _hydra_main()()
+    hc = HydraConfig.get()
+    if hc.mode == RunMode.MULTIRUN:  # each job of a sweep gets its own run folder: out_dir/<overrides>
+        cfg.out_dir = hc.runtime.output_dir
+        cfg.tag = cfg.tag or hc.job.override_dirname
+    print(reconstruct(cfg))
 
 
 if __name__ == "__main__":

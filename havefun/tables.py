@@ -27,7 +27,6 @@ import csv
 import io
 import json
 import math
-import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,8 +34,8 @@ from typing import Optional
 
 from omegaconf import MISSING
 
+from havefun.app import hydra_app
 from havefun.io import atomic_path
-from havefun.io.signals import exit_on_sigterm
 from havefun.variants import ABLATIONS, parse_variant
 
 __all__ = ["TablesConfig", "PAPER", "TABLES", "METRICS", "make_table", "make_tables", "paired", "t975", "reading", "main"]
@@ -755,30 +754,11 @@ def write_table(cfg: TablesConfig) -> tuple[Path, Path]:
     return out / f"{stem}.md", out / f"{stem}.csv"
 
 
-def _register():
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="tables_schema", node=TablesConfig)
-
-
-_register()
-
-
-def main() -> None:
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    import hydra
-    from omegaconf import OmegaConf
-
-    @hydra.main(version_base="1.3", config_path="../configs", config_name="tables")
-    def _app(cfg) -> None:
-        try:
-            md, _ = write_table(OmegaConf.to_object(cfg))
-        except (FileNotFoundError, ValueError) as e:
-            print(f"tables: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
-        print(md)
-
-    _app()
+@hydra_app("tables", schema=TablesConfig, required=("table", "out_dir"),
+           example="table=comparison 'inputs=[a/metrics.json,b/metrics.json]' out_dir=results/tables")
+def main(cfg: TablesConfig) -> None:
+    md, _ = write_table(cfg)
+    print(md)
 
 
 if __name__ == "__main__":

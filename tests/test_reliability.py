@@ -156,6 +156,9 @@ def _app(module, *args, capsys=None):
     return code, [ln for ln in err.splitlines() if ln.strip()]
 
 
+_MODULES = {"train_prior": "guidance.train_prior"}  # apps whose module is not havefun.<app>
+
+
 def _one_error(lines, app):
     errs = [ln for ln in lines if ln.startswith(f"{app}: error:")]
     assert len(errs) == 1 and not any("Traceback" in ln for ln in lines), lines
@@ -263,12 +266,14 @@ def test_reconstruct_out_dir_checks(hand_subject, tmp_path, capsys):
     ("fit", ["preprocessed=PRE"], "subject_dir"),
     ("evaluate", ["run_dir="], "run_dir"),
     ("animate", [], "run_dir"),
+    ("tables", ["table=comparison"], "out_dir"),
+    ("train_prior", ["out=P.pt"], "kind"),
 ])
 def test_missing_mandatory_argument_is_one_line_before_hydra(app, given, missing, tmp_path, monkeypatch, capsys):
     """The issue's probe: out_dir omitted gave Hydra's "error during exception formatting: AssertionError"
     and 38 lines; an empty out_dir (or null) made Hydra write its run folder into the current folder."""
     monkeypatch.chdir(tmp_path)
-    code, lines = _app(app, *given, capsys=capsys)
+    code, lines = _app(_MODULES.get(app, app), *given, capsys=capsys)
     assert code == 1 and _one_error(lines, app).startswith(f"{app}: error: {missing} is required: pass {missing}=...")
     assert list(tmp_path.iterdir()) == []  # no hydra/, no log, no folder named null
 
@@ -284,12 +289,14 @@ def test_missing_mandatory_argument_is_one_line_before_hydra(app, given, missing
     ("generate", ["kind=hand", "out_dir=OUT", "idnex=3"], "generate: error: Could not override 'idnex'. (Key 'idnex' not in 'GenerateConfig')"),
     ("preprocess", ["photos=P", "out_dir=OUT", "kindd=body"], "preprocess: error: Could not override 'kindd'."),
     ("fit", ["preprocessed=P", "subject_dir=OUT", "kindd=body"], "fit: error: Could not override 'kindd'."),
+    ("tables", ["table=comparison", "out_dir=OUT", "tabel=x"], "tables: error: Could not override 'tabel'."),
+    ("train_prior", ["kind=hand", "out=P.pt", "stesp=3"], "train_prior: error: Could not override 'stesp'. (Key 'stesp' not in 'TrainPriorAppConfig')"),
 ])
 def test_config_typos_are_one_line_before_any_work(app, args, needle, tmp_path, monkeypatch, capsys):
     """A key not in the schema, a value of the wrong type, an unknown preset, a bad override: Hydra printed
     them in 5 to 8 lines; now one line, before the output folder is made."""
     monkeypatch.chdir(tmp_path)
-    code, lines = _app(app, *args, capsys=capsys)
+    code, lines = _app(_MODULES.get(app, app), *args, capsys=capsys)
     assert code == 1 and _one_error(lines, app).startswith(needle)
     assert list(tmp_path.iterdir()) == []
 

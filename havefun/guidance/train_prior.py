@@ -41,6 +41,7 @@ import torch
 import torch.nn.functional as F
 from omegaconf import MISSING
 
+from havefun.app import hydra_app
 from havefun.guidance.base import relative_view
 from havefun.guidance.own_prior import (
     OwnPrior,
@@ -60,7 +61,6 @@ from havefun.data.benchmark import (
 )
 from havefun.data.benchmark.poses import sample_body_pose, sample_expression, sample_hand_pose
 from havefun.io.atomic import atomic_path, write_json_atomic
-from havefun.io.signals import exit_on_sigterm
 from havefun.metrics import psnr as _psnr, ssim as _ssim
 from havefun.render import cameras_from_spherical
 
@@ -676,27 +676,14 @@ def run_app(a: TrainPriorAppConfig) -> Path:
     return Path(ckpt)
 
 
-def main() -> None:
+@hydra_app("train_prior", schema=TrainPriorAppConfig, required=("kind", "out"), example="kind=hand out=results/prior/hand.pt",
+           errors=(RuntimeError,))
+def main(cfg: TrainPriorAppConfig) -> None:
     """``python -m havefun.guidance.train_prior kind=hand out=results/prior/hand.pt [prior_preset=cpu|gpu|test] [eval=true] ...``
 
     A Hydra app (``configs/train_prior.yaml``, schema :class:`TrainPriorAppConfig`): a typo or a bad
     value fails before any work starts; ``-m`` sweeps (e.g. ``steps=1500,3000``) work as usual."""
-    exit_on_sigterm()  # a scheduler's SIGTERM (scancel, time limit) still cleans up temporaries
-    import hydra
-    from hydra.core.config_store import ConfigStore
-    from omegaconf import OmegaConf
-
-    ConfigStore.instance().store(name="train_prior_schema", node=TrainPriorAppConfig)
-
-    @hydra.main(version_base="1.3", config_path="../../configs", config_name="train_prior")
-    def _app(cfg) -> None:
-        try:
-            run_app(OmegaConf.to_object(cfg))
-        except (FileNotFoundError, ValueError, RuntimeError) as e:
-            print(f"train_prior: error: {e}", file=sys.stderr)
-            raise SystemExit(1) from None
-
-    _app()
+    run_app(cfg)
 
 
 if __name__ == "__main__":
