@@ -1,4 +1,6 @@
-"""Loss curves of a reconstruction as a standalone SVG (no plotting library needed).
+"""Figures: loss curves of a reconstruction as a standalone SVG (no plotting library needed), and
+contact sheets (:func:`contact_sheet`, a grid PNG of frames: the animate app's motions, a subject's
+maps).
 
 ``python -m havefun.plots LOSSES.csv OUT.svg [--title TEXT]``
 
@@ -16,11 +18,13 @@ import csv
 import html
 import math
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
+
+import numpy as np
 
 from havefun.io import atomic_path
 
-__all__ = ["read_losses", "loss_curve_svg", "main"]
+__all__ = ["read_losses", "loss_curve_svg", "contact_sheet", "main"]
 
 #: columns of losses.csv that are not loss terms
 NON_LOSS = ("step", "verts", "lr", "seconds")
@@ -101,6 +105,62 @@ def loss_curve_svg(steps: Sequence[float], series: dict[str, Sequence[float]], t
         out.append(f'<text x="{left + pw + 36}" y="{ly}">{html.escape(name)}</text>')
     out.append("</svg>")
     return "\n".join(out) + "\n"
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    import cv2
+
+    img = np.ascontiguousarray(img.copy())
+    scale = max(img.shape[0] / 320.0, 0.35)
+    cv2.putText(img, text, (4, int(14 * scale) + 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, (20, 20, 20), 1, cv2.LINE_AA)
+    return img
+
+
+def contact_sheet(
+    rows: Union[dict, Sequence[np.ndarray]],
+    path=None,
+    *,
+    columns: int = 8,
+    tile: int = 160,
+    labels: bool = True,
+) -> np.ndarray:
+    """A grid PNG of frames: one row per entry of ``rows`` (the animate app's motions, a subject's
+    maps in ``python -m havefun.data.format.contact_sheet``).
+
+    Args:
+        rows: ``{label: frames [T, H, W, 3] uint8}`` (e.g. one motion each) or a sequence of
+            frame arrays; each row shows ``columns`` frames evenly spaced over its clip.
+        path: where to write the PNG (atomically); None to only return the image.
+        tile: tile size in pixels; labels: write the row label and frame index on each tile.
+    Returns:
+        uint8 ``[rows·tile, columns·tile, 3]``.
+    """
+    import cv2
+
+    items = list(rows.items()) if isinstance(rows, dict) else [(str(i), r) for i, r in enumerate(rows)]
+    if not items:
+        raise ValueError("contact_sheet(): no rows given")
+    lines = []
+    for label, frames in items:
+        frames = np.asarray(frames)
+        if frames.ndim != 4 or frames.shape[-1] != 3:
+            raise ValueError(f"contact_sheet(): row {label!r} must be frames [T, H, W, 3], got {frames.shape}")
+        idx = np.linspace(0, len(frames) - 1, min(columns, len(frames))).round().astype(int)
+        tiles = []
+        for i in idx:
+            t = cv2.resize(frames[i], (tile, tile), interpolation=cv2.INTER_AREA)
+            if t.dtype != np.uint8:
+                t = (np.clip(t, 0, 1) * 255).round().astype(np.uint8)
+            tiles.append(_label(t, f"{label} {i}") if labels else t)
+        tiles += [np.full((tile, tile, 3), 255, np.uint8)] * (columns - len(tiles))
+        lines.append(np.concatenate(tiles, 1))
+    sheet = np.concatenate(lines, 0)
+    if path is not None:
+        import imageio.v3 as iio
+
+        with atomic_path(Path(path)) as tmp:
+            iio.imwrite(tmp, sheet)
+    return sheet
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

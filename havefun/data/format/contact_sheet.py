@@ -14,20 +14,19 @@ from pathlib import Path
 import numpy as np
 
 from havefun.data.format.loader import load_subject
-from havefun.io import atomic_path
 from havefun.io.signals import exit_on_sigterm
+from havefun.plots import contact_sheet as sheet_png
 
 __all__ = ["contact_sheet", "main"]
 
 
-def _fit(img: np.ndarray, tile: int) -> np.ndarray:
-    import cv2
-
+def _rgb(img: np.ndarray) -> np.ndarray:
+    """float32 ``[H, W, 3]`` of an image or a one-channel map."""
     if img.ndim == 2:
         img = img[..., None]
     if img.shape[-1] == 1:
         img = np.repeat(img, 3, -1)
-    return cv2.resize(img.astype(np.float32), (tile, tile), interpolation=cv2.INTER_AREA)
+    return img.astype(np.float32)
 
 
 def _depth_vis(d: np.ndarray) -> np.ndarray:
@@ -41,28 +40,22 @@ def _depth_vis(d: np.ndarray) -> np.ndarray:
 
 
 def contact_sheet(subject_dir, out_path, tile: int = 128, eval_per_row: int = 8) -> Path:
-    """Write the contact sheet PNG of ``subject_dir`` to ``out_path`` (atomically)."""
-    import imageio.v3 as iio
-
-
+    """Write the contact sheet PNG of ``subject_dir`` to ``out_path`` (atomically), laid out by
+    :func:`havefun.plots.contact_sheet` (one row per map, no labels)."""
     subj = load_subject(subject_dir)
     rows = []
     train = subj.train
-    rows.append([_fit(f.rgb, tile) for f in train])
-    rows.append([_fit(f.mask, tile) for f in train])
+    rows.append([_rgb(f.rgb) for f in train])
+    rows.append([_rgb(f.mask) for f in train])
     if all(f.normal is not None for f in train):
-        rows.append([_fit((f.normal + 1) / 2 * (np.abs(f.normal).sum(-1, keepdims=True) > 0) + (np.abs(f.normal).sum(-1, keepdims=True) == 0), tile) for f in train])
+        rows.append([_rgb((f.normal + 1) / 2 * (np.abs(f.normal).sum(-1, keepdims=True) > 0) + (np.abs(f.normal).sum(-1, keepdims=True) == 0)) for f in train])
     if all(f.depth is not None for f in train):
-        rows.append([_fit(_depth_vis(f.depth), tile) for f in train])
-    width = max(len(train), eval_per_row)
+        rows.append([_rgb(_depth_vis(f.depth)) for f in train])
     ev = subj.splits.get("eval", [])
     for i in range(0, len(ev), eval_per_row):
-        rows.append([_fit(f.rgb, tile) for f in ev[i:i + eval_per_row]])
-    blank = np.ones((tile, tile, 3), np.float32)
-    sheet = np.concatenate([np.concatenate(r + [blank] * (width - len(r)), 1) for r in rows], 0)
+        rows.append([_rgb(f.rgb) for f in ev[i:i + eval_per_row]])
     out_path = Path(out_path)
-    with atomic_path(out_path) as tmp:
-        iio.imwrite(tmp, (np.clip(sheet, 0, 1) * 255).round().astype(np.uint8))
+    sheet_png(rows, out_path, columns=max(len(train), eval_per_row), tile=tile, labels=False)
     return out_path
 
 
