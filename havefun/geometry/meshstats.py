@@ -9,8 +9,10 @@ Plain numpy/torch on the CPU (a few ms for a 50k-face mesh); used at the end of 
 * ``largest_component_face_share``: faces of the largest component / all faces.
 * ``boundary_edges`` (edges of exactly one face) and ``nonmanifold_edges`` (more than two).
 * ``watertight``: no boundary and no non-manifold edge.
-* ``genus``: of the largest component, ``(2 - χ) / 2`` with ``χ = V - E + F`` (defined for a
-  closed component; -1 when it has boundary edges).
+* ``boundary_loops``: closed loops of boundary edges (the Anny hand's open wrist is one).
+* ``genus``: of the largest component, ``(2 - χ - b) / 2`` with ``χ = V - E + F`` and ``b`` its
+  boundary loops (an orientable surface with ``b`` holes; -1 when its boundary is not made of
+  simple loops, e.g. non-manifold).
 * ``unseen_share`` (from :func:`unseen_surface_share`): surface area no training view shows.
 """
 
@@ -46,6 +48,19 @@ def component_labels(faces_fx3, num_verts: int) -> np.ndarray:
         lab = new
 
 
+def _loops(edge_keys: np.ndarray, V: int):
+    """Number of loops formed by the boundary edges ``a * V + b``; None when they are not simple
+    loops (a vertex on more or fewer than two of them)."""
+    if edge_keys.size == 0:
+        return 0
+    e = np.stack([edge_keys // V, edge_keys % V], 1)
+    deg = np.bincount(e.reshape(-1), minlength=V)
+    if not np.all(deg[np.unique(e)] == 2):
+        return None
+    lab = component_labels(np.concatenate([e, e[:, 1:]], 1), V)
+    return int(len(np.unique(lab[e[:, 0]])))
+
+
 def mesh_topology(verts_vx3, faces_fx3) -> dict:
     """Topology of a triangle mesh (see the module docstring for the keys). An empty mesh gives
     zero components and ``watertight = False``."""
@@ -54,7 +69,7 @@ def mesh_topology(verts_vx3, faces_fx3) -> dict:
     F = int(f.shape[0])
     if F == 0:
         return {"verts": V, "faces": 0, "components": 0, "largest_component_face_share": 0.0, "boundary_edges": 0,
-                "nonmanifold_edges": 0, "watertight": False, "genus": -1}
+                "boundary_loops": 0, "nonmanifold_edges": 0, "watertight": False, "genus": -1}
     e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1)
     ekey = e[:, 0] * V + e[:, 1]
     uniq, edge_count = np.unique(ekey, return_counts=True)
@@ -72,14 +87,19 @@ def mesh_topology(verts_vx3, faces_fx3) -> dict:
     eb = np.sort(np.concatenate([fb[:, [0, 1]], fb[:, [1, 2]], fb[:, [2, 0]]]), 1)
     ub, cb = np.unique(eb[:, 0] * V + eb[:, 1], return_counts=True)
     chi = vb - len(ub) + len(fb)
-    closed_big = bool((cb == 2).all())
-    genus = int(round((2 - chi) / 2)) if closed_big else -1
+    genus = -1
+    if not (cb > 2).any():
+        loops_big = _loops(ub[cb == 1], V)
+        if loops_big is not None:
+            genus = int(round((2 - chi - loops_big) / 2))
+    loops = _loops(uniq[edge_count == 1], V) or 0
     return {
         "verts": V,
         "faces": F,
         "components": int(len(comps)),
         "largest_component_face_share": float(face_counts.max() / F),
         "boundary_edges": boundary,
+        "boundary_loops": int(loops),
         "nonmanifold_edges": nonmanifold,
         "watertight": boundary == 0 and nonmanifold == 0,
         "genus": genus,

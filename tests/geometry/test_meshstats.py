@@ -48,9 +48,19 @@ def test_topology_counts_fragments_and_holes():
     assert t["largest_component_face_share"] == pytest.approx(f2.shape[0] / f.shape[0])
     lab = component_labels(f, v.shape[0])
     assert len(np.unique(lab)) == 3 and (lab[: v2.shape[0]] == 0).all()
-    # a hole: drop one face of the tetrahedron -> 3 boundary edges, not watertight, genus undefined
+    # a hole: drop one face of the tetrahedron -> 3 boundary edges in 1 loop, not watertight, a disc (genus 0)
     t = mesh_topology(*_tetrahedron()[:1], _tetrahedron()[1][:3])
-    assert t["boundary_edges"] == 3 and not t["watertight"] and t["genus"] == -1
+    assert t["boundary_edges"] == 3 and t["boundary_loops"] == 1 and not t["watertight"] and t["genus"] == 0
+    # a torus with one face removed: one loop, genus 1; with two far-apart faces removed: two loops
+    tv, tf = _torus()
+    t = mesh_topology(tv, tf[1:])
+    assert (t["boundary_loops"], t["genus"]) == (1, 1)
+    t = mesh_topology(tv, torch.cat([tf[1:40], tf[41:]]))
+    assert (t["boundary_loops"], t["genus"]) == (2, 1)
+    # a bowtie (two triangles sharing only a vertex): its boundary is not a simple loop -> genus undefined
+    bv = torch.tensor([[0, 0, 0], [1, 0, 0], [1, 1, 0], [-1, 0, 0], [-1, -1, 0]], dtype=torch.float32)
+    t = mesh_topology(bv, torch.tensor([[0, 1, 2], [0, 3, 4]], dtype=torch.int32))
+    assert t["genus"] == -1 and t["boundary_edges"] == 6
     t = mesh_topology(torch.zeros(0, 3), torch.zeros(0, 3, dtype=torch.int32))
     assert t["components"] == 0 and not t["watertight"]
 
