@@ -26,6 +26,7 @@ from havefun.body import canonical_to_pose
 from havefun.body.base import ParametricModel
 from havefun.geometry import DMTet, TemplateMesh, require_nonempty, transfer_skinning
 from havefun.geometry.drivable import DrivableMesh
+from havefun.geometry.openings import cut_openings, template_openings
 from havefun.render import Cameras, render_mesh
 from havefun.texture import TextureField
 
@@ -57,6 +58,12 @@ class AvatarConfig:
     # a learned translation of the whole canonical surface (havefun/static; 3 parameters): corrects
     # a misplaced template (a fitted shape that moves the Anny hand ~1-2 cm against its root)
     offset: bool = False
+    # keep the template's own openings (the hand's wrist): the DMTet's faces across them are cut
+    # (havefun.geometry.openings; a closed template such as the Anny body has none)
+    openings: bool = False
+    # steps of the initial fit of the DMTet's SDF to the template (DMTet.fit_to_mesh_: the extracted
+    # surface starts on the template instead of inside it, by its chords); 0 = the signed distance as is
+    init_fit_steps: int = 20
     texture: TextureConfig = field(default_factory=TextureConfig)
 
     def __post_init__(self) -> None:
@@ -87,8 +94,12 @@ class Avatar(nn.Module):
             self.dmtet = DMTet.from_mesh(verts, faces, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape,
                                          init_sdf=init_geometry)
             lo, hi = self.dmtet.grid_verts.min(0).values, self.dmtet.grid_verts.max(0).values
+            self.openings = template_openings(verts, faces) if cfg.openings else None
+            if init_geometry and cfg.init_fit_steps > 0:
+                self.init_fit = self.dmtet.fit_to_mesh_(self.template, steps=cfg.init_fit_steps, cut=self._cut)
         else:
             self.dmtet = None
+            self.openings = None
             ext = verts.max(0).values - verts.min(0).values
             lo, hi = verts.min(0).values - cfg.margin * ext, verts.max(0).values + cfg.margin * ext
         self.texture = TextureField(lo.tolist(), hi.tolist(), **asdict(cfg.texture)).to(model.device)
@@ -98,6 +109,12 @@ class Avatar(nn.Module):
         self._transform_cache: dict = {}  # see _view_transforms
 
     # ------------------------------------------------------------------ geometry
+    def _cut(self, mesh):
+        """``mesh`` less its faces across the template's openings (AvatarConfig.openings)."""
+        if self.openings is None or not len(self.openings):
+            return mesh
+        return cut_openings(mesh, self.openings, inset=0.5 * self.dmtet.cell_size)
+
     def geometry_parameters(self) -> list[nn.Parameter]:
         return [] if self.dmtet is None else [self.dmtet.sdf, self.dmtet.deform] + ([self.offset] if self.offset is not None else [])
 
@@ -107,7 +124,7 @@ class Avatar(nn.Module):
         expr_dirs = model.expr_dirs if model.num_expr > 0 else None
         if self.dmtet is None:
             return DrivableMesh(self.template_verts, self.template_faces, model.skin_weights, expr_dirs)
-        mesh = require_nonempty(self.dmtet(), where=where)
+        mesh = require_nonempty(self._cut(self.dmtet()), where=where)
         W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.template, model.skin_weights, expr_dirs)
         verts = mesh.verts if self.offset is None else mesh.verts + self.offset
         return DrivableMesh(verts, mesh.faces, W, E)

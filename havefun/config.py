@@ -101,6 +101,8 @@ class ModelConfig:
     # the surface to where the photos show it when the fitted translation misplaces the template; off since
     # the benchmark is root-aligned (val hand masked PSNR 19.2 without, 13.3 with; docs/RESULTS.md)
     offset: bool = False
+    openings: bool = False  # keep the template's openings (the hand's wrist): AvatarConfig.openings
+    init_fit_steps: int = 20  # the SDF's initial fit to the template (AvatarConfig.init_fit_steps)
     texture: TextureConfig = field(default_factory=TextureConfig)
 
 
@@ -118,6 +120,9 @@ class LossConfig:
     normal: float = 0.5  # 1 - cosine
     depth: float = 0.5  # 1 - Pearson
     mask: float = 2.0  # MSE
+    # the silhouette loss leaves out the pixels within this many pixels (at the training resolution) of
+    # the estimated mask's outline, where estimated masks are wrong (losses.mask_boundary_weight); 0 = all
+    mask_band: int = 0
     lap: float = 0.0  # λ_lap, Laplacian normal loss (Eq. 11; hand: 1)
     sdf_reg: float = 0.01  # DMTet sign-flip regulariser (decays linearly to 0 over the run)
     # mean squared SDF residual over the template's SDF, in grid cells (hand: 1, configs/subject/hand.yaml:
@@ -130,7 +135,7 @@ class LossConfig:
     lambda_sds: Optional[float] = None  # λ_sds (Eq. 12); None = the paper's per-shot default
     # texture smoothness: mean |C(p) - C(p + δ)| over tex_smooth_points random surface points, δ ~ N(0, σ²)
     # with σ = tex_smooth_radius grid cells (colour where no pixel looks follows its surroundings)
-    tex_smooth: float = 0.0
+    tex_smooth: float = 0.1  # val: body +0.4 dB masked PSNR with rgb_band, hand +0.07 (docs/RESULTS.md)
     tex_smooth_radius: float = 0.5
     tex_smooth_points: int = 8192
     crops: bool = True  # extra head and hand renders for the body (paper: 256²)
@@ -143,6 +148,9 @@ class LossConfig:
     # hand +1.5 dB for HaveFun and template alike, body +3.3 dB; LPIPS hand 0.23 -> 0.14, body 0.20 -> 0.17
     # (docs/RESULTS.md, "Quality changes, measured on val")
     rgb_region: str = "subject"
+    # nor within this many pixels of the estimated mask's outline (losses.mask_boundary_weight): there the
+    # photo's pixel mixes the subject with the background, or is background where the mask spills over
+    rgb_band: int = 1  # val: masked PSNR hand +0.44 dB (with its SDF prior 10), body +0.53 (docs/RESULTS.md)
 
 
 @dataclass
@@ -160,6 +168,10 @@ class OptimConfig:
     # per-bone rotation corrections (radians) and per-view translation (tenths of the template's
     # size); 0 = the estimates as given. 0.002 chosen on val with estimator noise on (docs/RESULTS.md)
     lr_pose: float = 0.002
+    # the geometry (SDF, displacement, offset) stays as initialised for this share of the iterations:
+    # the texture and the pose corrections settle first, so the surface does not bend to absorb the
+    # photos' pose errors (0 = from the first step)
+    geometry_from: float = 0.0
     milestones: list[int] = field(default_factory=list)  # lr × gamma at these steps (paper body: 7500, 15000)
     gamma: float = 0.1
     checkpoint_every: int = 100
@@ -227,6 +239,14 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     for name in ("lr", "lr_mlp", "lr_sdf", "lr_deform", "lr_offset"):
         if getattr(cfg.optim, name) <= 0:
             problems.append(f"optim.{name} must be > 0, got {getattr(cfg.optim, name)}")
+    if cfg.loss.rgb_band < 0:
+        problems.append(f"loss.rgb_band must be >= 0 (pixels), got {cfg.loss.rgb_band}")
+    if cfg.loss.mask_band < 0:
+        problems.append(f"loss.mask_band must be >= 0 (pixels), got {cfg.loss.mask_band}")
+    if cfg.model.init_fit_steps < 0:
+        problems.append(f"model.init_fit_steps must be >= 0, got {cfg.model.init_fit_steps}")
+    if not 0.0 <= cfg.optim.geometry_from < 1.0:
+        problems.append(f"optim.geometry_from must be in [0, 1) (a share of the iterations), got {cfg.optim.geometry_from}")
     if cfg.optim.lr_pose < 0:
         problems.append(f"optim.lr_pose must be >= 0 (0 = no pose refinement), got {cfg.optim.lr_pose}")
     for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "pose_reg", "crop_weight"):

@@ -43,6 +43,7 @@ import warnings
 from typing import Optional
 
 import torch
+import torch.nn.functional as F
 
 __all__ = [
     "mse",
@@ -129,12 +130,14 @@ def mse(pred: torch.Tensor, target: torch.Tensor, mask: Optional[torch.Tensor] =
     return (sq * m).sum() / denom.clamp_min(1.0)
 
 
-def mask_loss(pred_m: torch.Tensor, gt_m: torch.Tensor) -> torch.Tensor:
+def mask_loss(pred_m: torch.Tensor, gt_m: torch.Tensor, weight: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Silhouette loss ``||M^ - M||²`` (Eq. 10): the MSE over all ``B*H*W`` pixels.
 
     Args:
         pred_m: float ``[B, H, W, 1]`` rendered (antialiased) coverage in ``[0, 1]``.
         gt_m: float ``[B, H, W, 1]`` target mask in ``[0, 1]``.
+        weight: optional float ``[B, H, W, 1]`` per-pixel weight (e.g. :func:`mask_boundary_weight`);
+            the mean is still over all pixels, so a weight of ones is the plain loss.
     Returns:
         0-dim tensor.
     """
@@ -142,7 +145,29 @@ def mask_loss(pred_m: torch.Tensor, gt_m: torch.Tensor) -> torch.Tensor:
     _check_image(fn, "pred_m", pred_m, 1)
     _check_image(fn, "gt_m", gt_m, 1)
     _check_same(fn, "pred_m", pred_m, "gt_m", gt_m)
-    return (pred_m - gt_m).square().mean()
+    if weight is None:
+        return (pred_m - gt_m).square().mean()
+    _check_image(fn, "weight", weight, 1)
+    _check_same(fn, "pred_m", pred_m, "weight", weight)
+    return ((pred_m - gt_m).square() * weight).mean()
+
+
+def mask_boundary_weight(gt_m: torch.Tensor, band_px: int) -> torch.Tensor:
+    """float ``[B, H, W, 1]``: 0 on the pixels within ``band_px`` (Chebyshev distance) of the
+    boundary of ``gt_m > 0.5``, 1 elsewhere. An estimated mask's boundary is where it is wrong
+    (segmenters miss or add a pixel or two along the outline, and lose thin parts); the silhouette
+    loss weighted by this leaves the outline to the other terms and the geometry prior."""
+    fn = "mask_boundary_weight()"
+    _check_image(fn, "gt_m", gt_m, 1)
+    if not isinstance(band_px, int) or band_px < 0:
+        raise ValueError(f"{fn}: band_px must be an int >= 0, got {band_px!r}")
+    if band_px == 0:
+        return torch.ones_like(gt_m)
+    hard = (gt_m > 0.5).to(gt_m.dtype).permute(0, 3, 1, 2)
+    k = 2 * band_px + 1
+    dil = F.max_pool2d(hard, k, stride=1, padding=band_px)
+    ero = 1.0 - F.max_pool2d(1.0 - hard, k, stride=1, padding=band_px)
+    return (1.0 - (dil - ero)).permute(0, 2, 3, 1).contiguous()
 
 
 def _safe_norm(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:

@@ -162,15 +162,18 @@ def _view_losses(out, tgt: dict, cfg, perceptual) -> dict[str, torch.Tensor]:
     lw = cfg.loss
     terms = {}
     rgb = out.rgb
-    if lw.rgb_region == "subject":  # colours compared on the subject only (see LossConfig.rgb_region)
-        inside = (tgt["mask"] > 0.5).to(rgb.dtype)
+    if lw.rgb_region == "subject" or lw.rgb_band > 0:  # colours compared on the subject only (LossConfig.rgb_region)
+        inside = (tgt["mask"] > 0.5).to(rgb.dtype) if lw.rgb_region == "subject" else torch.ones_like(tgt["mask"])
+        if lw.rgb_band > 0:  # ... and not on the estimated outline, where the photo's colour is the background's
+            inside = inside * L.mask_boundary_weight(tgt["mask"], lw.rgb_band)
         rgb = inside * rgb + (1.0 - inside) * tgt["rgb"]
     if lw.rgb > 0:
         terms["rgb"] = lw.rgb * L.mse(rgb, tgt["rgb"])
     if lw.perceptual > 0:
         terms["perceptual"] = lw.perceptual * perceptual(rgb, tgt["rgb"])
     if lw.mask > 0:
-        terms["mask"] = lw.mask * L.mask_loss(out.mask, tgt["mask"])
+        weight = L.mask_boundary_weight(tgt["mask"], lw.mask_band) if lw.mask_band > 0 else None
+        terms["mask"] = lw.mask * L.mask_loss(out.mask, tgt["mask"], weight)
     if lw.normal > 0 and tgt.get("normal") is not None:
         valid = (tgt["mask"] > 0.5).float() * (out.mask.detach() > 0.5).float()
         if tgt.get("has_normal") is not None:
@@ -390,6 +393,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     from tqdm import tqdm
 
     iters = cfg.optim.iterations
+    geometry_from = int(round(cfg.optim.geometry_from * iters))
     bar = tqdm(range(start, iters), initial=start, total=iters, disable=not cfg.progress, desc="reconstruct", file=sys.stderr)
     last_good = start
     step = start
@@ -444,6 +448,9 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             last_checked = step
         opt.zero_grad(set_to_none=True)
         total.backward()
+        if step < geometry_from:  # optim.geometry_from: Adam skips parameters without a gradient
+            for p in avatar.geometry_parameters():
+                p.grad = None
         opt.step()
         if cfg.model.sdf_band_cells > 0 and avatar.dmtet is not None:
             avatar.dmtet.clamp_sdf_(cfg.model.sdf_band_cells)
@@ -600,7 +607,8 @@ def _avatar_config(cfg: ReconstructConfig):
 
     m = cfg.model
     return AvatarConfig(method=cfg.method, grid=str(m.grid), grid_shape=m.grid_shape, margin=m.margin, max_disp_cells=m.max_disp_cells,
-                        offset=m.offset, texture=m.texture)
+                        offset=m.offset, openings=m.openings,
+                        init_fit_steps=m.init_fit_steps, texture=m.texture)
 
 
 def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):

@@ -72,6 +72,28 @@ def test_mask_loss_exact(device):
     torch.testing.assert_close(p.grad, 2 * (p.detach() - t) / 4)
 
 
+@pytest.mark.parametrize("device", DEVICES)
+def test_mask_boundary_weight_and_weighted_mask_loss(device):
+    from havefun.losses import mask_boundary_weight
+
+    m = torch.zeros(1, 12, 12, 1, device=device)
+    m[:, 3:9, 3:9] = 1.0  # a 6x6 square
+    w = mask_boundary_weight(m, 1)
+    # 0 within one pixel (Chebyshev) of the outline on either side: the 8x8 ring 2..9 less the 4x4 core 4..7
+    expect = torch.ones(12, 12, device=device)
+    expect[2:10, 2:10] = 0.0
+    expect[4:8, 4:8] = 1.0
+    torch.testing.assert_close(w[0, ..., 0], expect)
+    assert torch.equal(mask_boundary_weight(m, 0), torch.ones_like(m))
+    soft = m * 0.8 + 0.1  # soft masks: the outline of m > 0.5
+    torch.testing.assert_close(mask_boundary_weight(soft, 1), w)
+    p = torch.rand_like(m)
+    torch.testing.assert_close(mask_loss(p, m, torch.ones_like(m)), mask_loss(p, m))
+    torch.testing.assert_close(mask_loss(p, m, w), ((p - m).square() * w).mean())
+    with pytest.raises(ValueError, match="band_px"):
+        mask_boundary_weight(m, -1)
+
+
 # ----------------------------------------------------------------------------------------------
 # normal_loss
 # ----------------------------------------------------------------------------------------------

@@ -95,7 +95,8 @@ def test_sdf_residual_band_and_unseen_prior(hand_subject, tmp_path):
     from havefun.geometry.sdf import mesh_sdf
 
     run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=6", "optim.log_every=1", "model.sdf_band_cells=0.5",
-                           "loss.sdf_residual=1.0", "loss.sdf_unseen_weight=10", "optim.lr_sdf=0.5"))
+                           "loss.sdf_residual=1.0", "loss.sdf_unseen_weight=10", "optim.lr_sdf=0.5",
+                           "model.init_fit_steps=0"))  # the prior is then the template's signed distance itself
     avatar = Avatar.load(run / "avatar.pt")  # a loaded avatar has no sdf_init (Avatar.from_state skips it): recompute it
     verts, faces = avatar.model.template(avatar.shape)
     avatar.dmtet.sdf_init.copy_(mesh_sdf(avatar.dmtet.grid_verts, verts.detach(), faces))
@@ -165,9 +166,9 @@ def test_nan_guard_keeps_checkpoint(hand_subject, tmp_path, monkeypatch):
     real = L.mask_loss
     calls = {"n": 0}
 
-    def flaky(pred, gt):
+    def flaky(pred, gt, *rest):
         calls["n"] += 1
-        out = real(pred, gt)
+        out = real(pred, gt, *rest)
         return out * float("nan") if calls["n"] > 4 else out
 
     monkeypatch.setattr(L, "mask_loss", flaky)
@@ -224,7 +225,7 @@ def test_rgb_region_decides_where_colours_are_compared(region, hand_subject, tmp
 
     from havefun.reconstruct import _view_losses
 
-    cfg = _cfg(hand_subject, tmp_path, f"loss.rgb_region={region}", "loss.normal=0", "loss.depth=0")
+    cfg = _cfg(hand_subject, tmp_path, f"loss.rgb_region={region}", "loss.normal=0", "loss.depth=0", "loss.rgb_band=0")
     torch.manual_seed(0)
     mask = torch.zeros(1, 16, 16, 1)
     mask[:, 4:12, 4:12] = 1.0
@@ -238,6 +239,16 @@ def test_rgb_region_decides_where_colours_are_compared(region, hand_subject, tmp
     outside = g.clone()
     outside[4:12, 4:12] = 0
     assert (outside.max() == 0) == (region == "subject")
+    # loss.rgb_band: no colour gradient within that many pixels of the mask's outline either
+    cfg = _cfg(hand_subject, tmp_path, f"loss.rgb_region={region}", "loss.normal=0", "loss.depth=0", "loss.rgb_band=1")
+    rgb.grad = None
+    terms = _view_losses(out, tgt, cfg, lambda a, b: ((a - b) ** 2).mean())
+    (terms["rgb"] + terms["perceptual"]).backward()
+    g = rgb.grad.abs().sum(-1)[0]
+    assert g[3:13, 3:13][[0, -1, 1, -2]].max() == 0 and g[3:13, 3:5].max() == 0  # the ring 3..4 and 11..12 around the edge
+    assert g[5:11, 5:11].min() > 0  # the core: compared
+    if region == "image":
+        assert g[0, 0] > 0  # far outside the subject: still compared with rgb_region=image
 
 
 @pytest.fixture(scope="module")
@@ -292,3 +303,30 @@ def test_canonical_offset_is_learned_saved_and_applied(hand_subject, tmp_path):
     torch.testing.assert_close(moved.verts, still.verts + off)
     torch.testing.assert_close(moved.W, still.W)
     assert Avatar.load(reconstruct(_cfg(hand_subject, tmp_path / "plain")) / "avatar.pt").offset is None
+
+
+def test_geometry_from_holds_the_fitted_surface_then_lets_it_move(hand_subject, tmp_path):
+    """``optim.geometry_from``: the SDF and displacement keep their initial values (the template's
+    SDF after the initial fit) for that share of the iterations, then the optimiser moves them;
+    ``model.init_fit_steps=0`` starts from the template's signed distance as is."""
+    from havefun.avatar import Avatar
+
+    def sdf(run):
+        st = torch.load(run / "avatar.pt", map_location="cpu", weights_only=False)["state_dict"]
+        return st["dmtet.sdf"], st["dmtet.deform"]
+
+    held = reconstruct(_cfg(hand_subject, tmp_path / "held", "optim.iterations=4", "optim.geometry_from=0.99"))
+    moved = reconstruct(_cfg(hand_subject, tmp_path / "moved", "optim.iterations=4"))
+    raw = reconstruct(_cfg(hand_subject, tmp_path / "raw", "optim.iterations=4", "optim.geometry_from=0.99", "model.init_fit_steps=0"))
+    s_held, d_held = sdf(held)
+    s_raw, _ = sdf(raw)
+    assert float(d_held.abs().max()) == 0.0
+    assert not torch.equal(s_held, s_raw)  # the fit moved the SDF off the template's signed distance
+    s_moved, d_moved = sdf(moved)
+    assert not torch.equal(s_moved, s_held) and float(d_moved.abs().max()) > 0
+    # the held SDF is exactly the fitted initialisation
+    av = Avatar.load(held / "avatar.pt", device="cpu")
+    meta = json.loads((held / "meta.json").read_text())
+    assert meta["mesh"]["components"] >= 1 and av.dmtet is not None
+    with pytest.raises(ValueError, match="geometry_from"):
+        reconstruct(_cfg(hand_subject, tmp_path / "bad", "optim.geometry_from=1.0"))

@@ -9,3 +9,7 @@ loss:
   mask: 2.0
   lap: 0.0
   crops: true
+optim:
+  # issue 18, round 2 (docs/RESULTS.md, "The initial fit, outline-free colours, texture smoothness"): the body's SDF
+  # moves 0.02 cells a step (the hand's 0.05 default): val IoU 0.81 -> 0.86, LPIPS 0.090 -> 0.071, loose faces 2 % -> 0.4 %
+  lr_sdf: 0.02

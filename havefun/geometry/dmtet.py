@@ -236,6 +236,51 @@ class DMTet(torch.nn.Module):
         self.sdf_init.copy_(sdf * scale)
         self.deform.zero_()
 
+    def fit_to_mesh_(self, template, *, steps: int = 40, lr_cells: float = 0.02, cut=None) -> dict:
+        """Refine ``sdf`` so the extracted surface lies on ``template`` (a :class:`TemplateMesh`), and
+        make the result the prior (``sdf_init``); ``deform`` is left as it is.
+
+        Marching tets puts each vertex on the template (the SDF's zero crossing) but each triangle is a
+        chord: on a convex part (a finger, ~1.5 cells across on the hand grid) the surface sits inside
+        the template by a share of a cell, so silhouettes start thinner than the template's (val hand:
+        mask IoU 0.979 between the two, 2 % less area). Each step moves the face centroids towards their
+        closest template points (Adam on the SDF, ``lr_cells`` grid cells per step; the closest points
+        are recomputed every step, not differentiated). ``cut`` (a function of a :class:`SurfaceMesh`)
+        is applied to every extraction first (the avatar's openings). Returns the mean centroid distance
+        before and after (world units)."""
+        from .skinning import closest_faces
+
+        if steps < 1:
+            return {}
+        sdf = self.sdf.detach().clone().requires_grad_(True)
+        opt = torch.optim.Adam([sdf], lr=lr_cells * self.cell_size, betas=(0.9, 0.99))
+        verts_t, faces_t = template.verts(self.grid_verts.device), template.faces(self.grid_verts.device).long()
+        first = last = None
+        for _ in range(steps + 1):
+            mesh = marching_tets(self.deformed_verts().detach(), sdf, self.grid, backend=self.backend)
+            if cut is not None:
+                mesh = cut(mesh)
+            if mesh.num_faces == 0:
+                break
+            tri = mesh.verts[mesh.faces.long()]  # [F, 3, 3]
+            cen = tri.mean(1)
+            area = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).norm(dim=1).detach()
+            fi, bary = closest_faces(cen.detach(), template)
+            q = (verts_t[faces_t[fi.long()]] * bary[..., None]).sum(1)
+            d2 = (cen - q).square().sum(1)
+            dist = float((d2.detach().sqrt() * area).sum() / area.sum())
+            first = dist if first is None else first
+            last = dist
+            if _ == steps:
+                break
+            opt.zero_grad(set_to_none=True)
+            ((d2 * area).sum() / area.sum()).backward()
+            opt.step()
+        with torch.no_grad():
+            self.sdf.copy_(sdf.detach())
+            self.sdf_init.copy_(sdf.detach())
+        return {"centroid_distance_before": first, "centroid_distance_after": last}
+
     def sdf_residual_cells(self) -> torch.Tensor:
         """float ``[Nv]``: ``(sdf - sdf_init) / cell_size``, how far (in grid cells) the SDF has
         moved from the one it was initialised with (differentiable w.r.t. ``sdf``)."""
