@@ -15,7 +15,7 @@ antialiasing; outputs RGB, mask, normal and depth images.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Optional
 
@@ -30,7 +30,7 @@ from havefun.geometry.openings import cut_openings, template_openings
 from havefun.render import Cameras, render_mesh
 from havefun.texture import TextureField
 
-__all__ = ["TextureConfig", "AvatarConfig", "Avatar", "DrivableMesh", "METHODS", "load_avatar_model"]
+__all__ = ["TextureConfig", "RepresentationConfig", "AvatarConfig", "Avatar", "DrivableMesh", "METHODS", "load_avatar_model"]
 
 METHODS = ("havefun", "template", "static")
 
@@ -47,11 +47,11 @@ class TextureConfig:
 
 
 @dataclass
-class AvatarConfig:
-    """Representation settings (``model`` group of the Hydra configs)."""
+class RepresentationConfig:
+    """The representation (:class:`AvatarConfig` less the method): the reconstruction app's ``model`` group
+    extends it (:class:`havefun.config.ModelConfig`)."""
 
-    method: str = "havefun"  # havefun | template | static
-    grid: str = "32"  # tet-grid preset (havefun.geometry.GRID_PRESETS) or a number of cells
+    grid: str = "48"  # tet-grid preset (havefun.geometry.GRID_PRESETS) or a number of cells (the CPU default preset's)
     grid_shape: str = "box"  # cube (the paper's) | box (cells along the longest side, fewer elsewhere)
     margin: float = 0.1  # grid margin around the template box (fraction of its size)
     max_disp_cells: float = 0.25
@@ -66,9 +66,23 @@ class AvatarConfig:
     init_fit_steps: int = 20
     texture: TextureConfig = field(default_factory=TextureConfig)
 
+
+@dataclass
+class AvatarConfig(RepresentationConfig):
+    """Representation settings and the method (``havefun`` | ``template`` | ``static``)."""
+
+    method: str = "havefun"
+
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"AvatarConfig: method must be one of {METHODS}, got {self.method!r}")
+
+    @classmethod
+    def of(cls, representation: RepresentationConfig, method: str = "havefun") -> "AvatarConfig":
+        """The avatar config of ``representation``'s fields (an app's ``model`` group, whatever it adds) and ``method``."""
+        kw = {f.name: getattr(representation, f.name) for f in fields(RepresentationConfig)}
+        kw["grid"] = str(kw["grid"])
+        return cls(method=method, **kw)
 
 
 class Avatar(nn.Module):

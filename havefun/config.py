@@ -12,8 +12,9 @@ from typing import Any, Optional
 
 from omegaconf import MISSING
 
-from havefun.avatar import TextureConfig
+from havefun.avatar import RepresentationConfig, TextureConfig  # noqa: F401 (TextureConfig: the model.texture schema)
 from havefun.guidance.base import GuidanceConfig
+from havefun.variants import check_shots
 
 __all__ = [
     "ModelOptions",
@@ -86,24 +87,14 @@ class DataConfig:
 
 
 @dataclass
-class ModelConfig:
-    """The representation (:class:`havefun.avatar.AvatarConfig` less the method)."""
+class ModelConfig(RepresentationConfig):
+    """The representation: :class:`havefun.avatar.RepresentationConfig` (grid, texture, ...; the method is the
+    top-level ``method``) and what the reconstruction loop adds to it."""
 
-    grid: str = "48"  # tet-grid preset name (havefun.geometry.GRID_PRESETS) or a number of cells
-    grid_shape: str = "box"  # cube (the paper's) | box (cells along the longest side, fewer elsewhere)
-    margin: float = 0.1
-    max_disp_cells: float = 0.25
     # the SDF may move at most this many grid cells from the template's (projected after every
     # step; 0 = unbounded): grid vertices further from the template keep their sign, so no
     # bubble or floater forms there (docs/GEOMETRY.md, "Learning rates, canonical offset, SDF band")
     sdf_band_cells: float = 0.0
-    # learn a translation of the whole canonical surface (AvatarConfig.offset; optim.lr_offset): it carries
-    # the surface to where the photos show it when the fitted translation misplaces the template; off since
-    # the benchmark is root-aligned (val hand masked PSNR 19.2 without, 13.3 with; docs/RESULTS.md)
-    offset: bool = False
-    openings: bool = False  # keep the template's openings (the hand's wrist): AvatarConfig.openings
-    init_fit_steps: int = 20  # the SDF's initial fit to the template (AvatarConfig.init_fit_steps)
-    texture: TextureConfig = field(default_factory=TextureConfig)
 
 
 @dataclass
@@ -228,8 +219,10 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     problems += check_model_choice(cfg.body_model, cfg.hand_model, cfg.model_options)
     if cfg.method not in METHODS:
         problems.append(f"method must be one of {METHODS}, got {cfg.method!r}")
-    if not 1 <= cfg.data.shots <= 8:
-        problems.append(f"data.shots must be in 1..8, got {cfg.data.shots}")
+    try:
+        check_shots(cfg.data.shots, "data.shots")
+    except ValueError as e:
+        problems.append(str(e))
     if cfg.data.resolution is not None and cfg.data.resolution < 16:
         problems.append(f"data.resolution must be >= 16, got {cfg.data.resolution}")
     if cfg.optim.iterations < 1:

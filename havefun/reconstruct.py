@@ -281,7 +281,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     """Run (or resume) one reconstruction; returns the run folder."""
     from omegaconf import OmegaConf
 
-    from havefun.avatar import Avatar
+    from havefun.avatar import Avatar, AvatarConfig
     from havefun.data import DatasetError, load_subject
     from havefun.geometry import EmptySurfaceError, laplacian_normal_loss, sdf_reg_loss
     from havefun.io import atomic_path, write_json_atomic
@@ -308,7 +308,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         raise ReconstructionError(
             f"the subject at {cfg.data.subject_dir} is a {subject.meta.kind!r} but the config is for {cfg.kind!r}; pass subject={subject.meta.kind}"
         )
-    batch = subject.batch("train", n=cfg.data.shots, device=device)
+    batch = subject.batch("train", device=device)  # the first data.shots frames (load_subject)
     full = dict(batch)
     tgt = prepare_views(batch, cfg.data.resolution)
     model = load_parametric_model(cfg, device)
@@ -320,7 +320,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         crops = crop_views(model, tgt, shape[None], cfg.loss.crop_resolution, full)
 
     torch.manual_seed(cfg.optim.seed)
-    avatar = Avatar(model, shape, _avatar_config(cfg)).to(device)
+    avatar = Avatar(model, shape, AvatarConfig.of(cfg.model, cfg.method)).to(device)
     perceptual = Perceptual.from_config(cfg.loss)
     groups = optimizer_groups(cfg, avatar)
     pose_refine = None
@@ -600,15 +600,6 @@ def check_subject_model(meta, model, where) -> None:
         fix = (f"pass {option}={family}" if family in BACKENDS[model.kind] and family != model.backend
                else "match model_options (gender, side, num_betas, num_expression) to the subject")
         raise ReconstructionError(f"the subject at {where} does not fit the model: {'; '.join(problems)}; {fix}")
-
-
-def _avatar_config(cfg: ReconstructConfig):
-    from havefun.avatar import AvatarConfig
-
-    m = cfg.model
-    return AvatarConfig(method=cfg.method, grid=str(m.grid), grid_shape=m.grid_shape, margin=m.margin, max_disp_cells=m.max_disp_cells,
-                        offset=m.offset, openings=m.openings,
-                        init_fit_steps=m.init_fit_steps, texture=m.texture)
 
 
 def _make_guidance(cfg: ReconstructConfig, tgt: dict, device):

@@ -115,7 +115,6 @@ class GuidanceConfig:
             ``λ_sds`` weighs SDS against them on the same footing) or ``"sum"`` (threestudio's
             convention, ``∂loss/∂z = g / N``; with it ``λ_sds = 0.01`` let SDS overwhelm the texture of
             the default-preset runs, docs/RESULTS.md).
-        lambda_sds: weight of the SDS loss; None = the paper's per-shot default.
         every_k: apply the guidance every ``k``-th optimisation step.
         polar_min_deg, polar_max_deg: novel-view polar angles (degrees from +Y).
         azimuth_min_deg, azimuth_max_deg: novel-view azimuths (degrees); absolute, or offsets from
@@ -139,7 +138,6 @@ class GuidanceConfig:
     anneal_end: float = 0.5
     grad_clip: Optional[float] = None
     reduction: str = "mean"
-    lambda_sds: Optional[float] = None
     every_k: int = 1
     polar_min_deg: float = 45.0
     polar_max_deg: float = 135.0
@@ -178,8 +176,6 @@ class GuidanceConfig:
             raise bad("guidance_scale", ">= 0", self.guidance_scale)
         if self.grad_clip is not None and self.grad_clip <= 0:
             raise bad("grad_clip", "None or > 0", self.grad_clip)
-        if self.lambda_sds is not None and self.lambda_sds < 0:
-            raise bad("lambda_sds", "None or >= 0", self.lambda_sds)
         if int(self.every_k) < 1:
             raise bad("every_k", ">= 1", self.every_k)
         if not (0.0 <= self.polar_min_deg < self.polar_max_deg <= 180.0):
@@ -198,7 +194,7 @@ class GuidanceConfig:
         """λ_sds for ``n_shots`` (0 when the backend is ``"none"``)."""
         if self.backend == "none":
             return 0.0
-        return float(self.lambda_sds) if self.lambda_sds is not None else default_lambda_sds(n_shots)
+        return default_lambda_sds(n_shots)
 
     def t_range_at(self, step: int, total_steps: int) -> tuple[float, float]:
         """``(t_min, t_max)`` (fractions of ``T``) at optimisation ``step`` of ``total_steps``."""

@@ -54,7 +54,7 @@ class SDSDriver:
                  kind: Optional[str] = None) -> None:
         """``guidance``: the settings; ``tgt``: the run's training batch (``rgb``, ``cameras``, ``mask``...);
         ``shots``: its image count, for the paper's default λ_sds; ``lambda_sds``: the run's λ_sds
-        (None: ``guidance.lambda_sds``, else the paper's value for ``shots``); ``kind``: body | hand
+        (``loss.lambda_sds``; None: the paper's value for ``shots``); ``kind``: body | hand
         (the own prior's hint when its checkpoint is missing)."""
         self.gcfg = guidance
         self.device = torch.device(device)

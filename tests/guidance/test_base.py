@@ -37,7 +37,8 @@ def test_guidance_config_lambda_and_validation():
     assert GuidanceConfig().lambda_for(2) == 0.0  # backend none
     own = GuidanceConfig(backend="own", checkpoint="x.pt")
     assert own.lambda_for(2) == 0.05 and own.lambda_for(4) == 0.01
-    assert GuidanceConfig(backend="own", checkpoint="x.pt", lambda_sds=1.0).lambda_for(2) == 1.0
+    with pytest.raises(TypeError):  # one λ_sds: loss.lambda_sds (the driver's lambda_sds argument)
+        GuidanceConfig(backend="own", checkpoint="x.pt", lambda_sds=1.0)
     with pytest.raises(ValueError, match="backend"):
         GuidanceConfig(backend="sd")
     with pytest.raises(ValueError, match="needs a checkpoint"):
