@@ -2,14 +2,8 @@
 # Schema: havefun/animate.py (AnimateConfig); a typo or a bad value fails before any work starts.
 defaults:
   - animate_schema
+  - app_hydra                  # the apps' shared hydra: block
   - override hydra/job_logging: stdout
   - _self_
 
 run_dir: ???
-
-hydra:
-  run:
-    dir: .
-  output_subdir: null
-  job:
-    chdir: false

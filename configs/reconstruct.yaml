@@ -5,8 +5,9 @@ defaults:
   - reconstruct_schema
   - subject: body              # body | hand: the paper's per-kind losses
   - preset: default            # default (CPU, ~1 min) | paper (GPU, the paper's schedule) | test (seconds)
-  - preset_kind: ${preset}_${subject}
+  - optional preset_kind: ${preset}_${subject}   # the preset's per-kind part, where it has one (paper)
   - guidance: none             # none | own | zero123
+  - app_hydra                  # the apps' shared hydra: block (the run folder is out_dir here)
   - _self_
 
 data:
@@ -27,7 +28,6 @@ hydra:
     subdir: ${hydra.job.override_dirname}
   output_subdir: hydra
   job:
-    chdir: false
     config:
       override_dirname:
         exclude_keys: [data.subject_dir, out_dir, device, progress]

@@ -2,15 +2,9 @@
 # Schema: havefun/guidance/train_prior.py TrainPriorAppConfig; the presets themselves are train_prior.preset().
 defaults:
   - train_prior_schema
+  - app_hydra                  # the apps' shared hydra: block
   - override hydra/job_logging: stdout
   - _self_
 
 kind: ???
 out: ???
-
-hydra:
-  run:
-    dir: .
-  output_subdir: null
-  job:
-    chdir: false
