@@ -64,8 +64,9 @@ def whole_iterations(args, variants: dict) -> None:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
+    from havefun import objective as O
     from havefun import reconstruct as R
-    from havefun.avatar import Avatar
+    from havefun.avatar import Avatar, AvatarConfig
     from havefun.config import register_configs
     from havefun.data import load_subject
 
@@ -76,13 +77,13 @@ def whole_iterations(args, variants: dict) -> None:
     s = load_subject(args.subject, shots=args.shots, splits=("train",))
     batch = s.batch("train", n=args.shots)
     full = dict(batch)
-    tgt = R.prepare_views(batch, cfg.data.resolution)
+    tgt = O.prepare_views(batch, cfg.data.resolution)
     model = R.load_parametric_model(cfg, torch.device("cpu"))
     model.check_inputs = False
     shape = torch.as_tensor(s.meta.shape, dtype=torch.float32)
-    crops = R.crop_views(model, tgt, shape[None], cfg.loss.crop_resolution, full) if args.kind == "body" and cfg.loss.crops else None
+    crops = O.crop_views(model, tgt, shape[None], cfg.loss.crop_resolution, full) if args.kind == "body" and cfg.loss.crops else None
     torch.manual_seed(0)
-    avatar = Avatar(model, shape, R._avatar_config(cfg))
+    avatar = Avatar(model, shape, AvatarConfig.of(cfg.model, cfg.method))
     opt = torch.optim.Adam(avatar.parameters(), lr=1e-3)
 
     def iteration(p: Perceptual, step: int) -> float:
@@ -90,10 +91,10 @@ def whole_iterations(args, variants: dict) -> None:
         t0 = time.thread_time()
         mesh = avatar.extract()
         out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
-        terms = R._view_losses(out, tgt, cfg, p)
+        terms = O.view_losses(out, tgt, cfg.loss, p)
         if crops is not None:
             oc = avatar.render(crops["cameras"], crops["pose"], crops["expression"], crops["transl"], mesh=mesh)
-            terms.update({"crop_" + k: v for k, v in R._view_losses(oc, crops, cfg, p).items()})
+            terms.update({"crop_" + k: v for k, v in O.view_losses(oc, crops, cfg.loss, p).items()})
         opt.zero_grad()
         sum(terms.values()).backward()
         opt.step()

@@ -4,8 +4,9 @@
         [--torch-profile] [--write] [Hydra overrides of the reconstruct config ...]
 
 Sets up the reconstruction exactly as ``havefun.reconstruct`` does (same config composition, same
-preset), then runs its iteration (the same calls in the same order) with every stage wrapped in a
-timer. Each timer accumulates the *exclusive* CPU time of its stage on this thread
+preset, its own helpers: pose refinement included), then runs its iteration (the extraction, the
+whole objective of :mod:`havefun.objective`, every term, the backward and the step) with every
+stage wrapped in a timer. Each timer accumulates the *exclusive* CPU time of its stage on this thread
 (``time.thread_time``: what the stage costs, nearly independent of other processes loading the
 machine; nested stages are subtracted from their parent) and its wall time. Backward passes of the
 Warp ops are timed through their autograd functions; the rest of ``total.backward()`` is torch's
@@ -92,7 +93,8 @@ def instrument() -> None:
     import havefun.geometry.dmtet as D
     import havefun.geometry.skinning as S
     import havefun.losses as L
-    import havefun.reconstruct as R
+    import havefun.objective as O
+    import havefun.pose_refine as PR
     import havefun.render.mesh_renderer as MR
     import importlib
 
@@ -110,11 +112,11 @@ def instrument() -> None:
     wrap(A.Avatar, "pose_vertices", "pose (rest)")
     wrap(A.Avatar, "_posed_mesh", "pose (rest)")
     wrap(A, "canonical_to_pose", "pose: bone transforms")
-    wrap(A, "lbs", "pose: LBS")
+    wrap(importlib.import_module("havefun.geometry.drivable"), "lbs", "pose: LBS")  # DrivableMesh.pose -> pose_mesh -> lbs
     wrap(MR, "rasterize", "render: rasterize (+ checks)")
     wrap(MR, "interpolate", "render: interpolate (+ checks)")
     wrap(MR, "antialias", "render: antialias (+ checks)")
-    wrap(MR, "vertex_normals", "render: vertex normals", also=(importlib.import_module("havefun.render"),))
+    wrap(MR, "vertex_normals", "render: vertex normals", also=(importlib.import_module("havefun.render"), A))
     wrap(MR.Cameras, "project", "render: project")
     wrap(MR.Cameras, "world_to_camera", "render: project")
     wrap(TF.TextureField, "forward", "texture: MLP + normalise")
@@ -130,8 +132,15 @@ def instrument() -> None:
     wrap(L, "mask_loss", "loss: mse/mask/normal/depth")
     wrap(L, "normal_loss", "loss: mse/mask/normal/depth")
     wrap(L, "depth_loss", "loss: mse/mask/normal/depth")
-    wrap(REG, "laplacian_normal_loss", "loss: Laplacian", also=(G,))
-    wrap(REG, "sdf_reg_loss", "loss: sdf_reg", also=(G,))
+    wrap(REG, "laplacian_normal_loss", "loss: Laplacian", also=(G, O))
+    wrap(REG, "sdf_reg_loss", "loss: sdf_reg", also=(G, O))
+    wrap(D.DMTet, "sdf_residual_cells", "loss: sdf_residual")
+    wrap(O, "texture_smoothness", "loss: texture smoothness")
+    wrap(O, "view_losses", "loss: views and crops (rest)")
+    wrap(O.Objective, "__call__", "objective (rest)")
+    wrap(A.Avatar, "render", "render: views and crops (rest)")
+    wrap(PR.PoseRefinement, "forward", "pose refinement")
+    wrap(PR.PoseRefinement, "penalty", "pose refinement")
 
 
 def build(subject: str, kind: str, shots: int, overrides: list[str]):
@@ -148,59 +157,41 @@ def build(subject: str, kind: str, shots: int, overrides: list[str]):
 
 
 def setup(cfg):
-    """Everything ``havefun.reconstruct.reconstruct`` builds before its loop (the same calls)."""
+    """Everything ``havefun.reconstruct.reconstruct`` builds before its loop (its own helpers, in its order)."""
     import havefun.reconstruct as R
     from havefun.app import resolve_device
-    from havefun.avatar import Avatar
-    from havefun.data import load_subject
+    from havefun.avatar import Avatar, AvatarConfig
     from havefun.losses import Perceptual
+    from havefun.objective import Objective
 
     device = resolve_device(cfg.device)
     if device.type == "cpu" and cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))
-    subject = load_subject(cfg.data.subject_dir, shots=cfg.data.shots, splits=("train",))
-    batch = subject.batch("train", n=cfg.data.shots, device=device)
-    full = dict(batch)
-    tgt = R.prepare_views(batch, cfg.data.resolution)
-    model = R.load_parametric_model(cfg, device)
-    model.check_inputs = False
-    shape = torch.as_tensor(subject.meta.shape, dtype=torch.float32, device=device)
-    crops = R.crop_views(model, tgt, shape[None], cfg.loss.crop_resolution, full) if cfg.kind == "body" and cfg.loss.crops else None
+    model, shape, tgt, crops = R._load_targets(cfg, device)
     torch.manual_seed(cfg.optim.seed)
-    avatar = Avatar(model, shape, R._avatar_config(cfg)).to(device)
+    avatar = Avatar(model, shape, AvatarConfig.of(cfg.model, cfg.method)).to(device)
     perceptual = Perceptual.from_config(cfg.loss)
     groups = R.optimizer_groups(cfg, avatar)
+    pose_refine = R._make_pose_refinement(cfg, model, shape, tgt, device)
+    if pose_refine is not None:
+        groups.append({"params": list(pose_refine.parameters()), "lr": cfg.optim.lr_pose, "name": "pose"})
     opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))  # as havefun.reconstruct
-    return dict(avatar=avatar, tgt=tgt, crops=crops, perceptual=perceptual, opt=opt)
+    gen = torch.Generator(device="cpu").manual_seed(cfg.optim.seed)
+    objective = Objective(cfg.loss, avatar, tgt, crops=crops, pose_refine=pose_refine, perceptual=perceptual,
+                          iterations=cfg.optim.iterations, model=model, shape=shape[None])
+    return dict(avatar=avatar, perceptual=perceptual, opt=opt, gen=gen, objective=objective)
 
 
 def iteration(cfg, s, step: int, iters: int) -> None:
-    """The body of havefun.reconstruct's loop (no guidance, no logging), stage by stage."""
-    import havefun.reconstruct as R
-    from havefun.geometry import laplacian_normal_loss, sdf_reg_loss
-
-    avatar, tgt, crops, perceptual, opt = s["avatar"], s["tgt"], s["crops"], s["perceptual"], s["opt"]
-    if hasattr(perceptual, "step"):
-        perceptual.step = step  # which images LPIPS sees this step (as havefun.reconstruct)
+    """The body of havefun.reconstruct's loop (no guidance, no logging, no checkpoints), stage by stage:
+    the objective is :class:`havefun.objective.Objective`, every term of the run (the stages inside it are
+    timed by :func:`instrument`'s wrappers; ``iters`` is the run's length here)."""
+    avatar, opt, objective = s["avatar"], s["opt"], s["objective"]
+    objective.iterations = iters  # sdf_reg's decay over the profiled run
     with section("iteration (rest: Python, glue)"):
         with section("extract (rest)"):
             mesh = avatar.extract(where=f"iteration {step}")
-        terms = {}
-        with section("render: views (rest)"):
-            out = avatar.render(tgt["cameras"], tgt["pose"], tgt["expression"], tgt["transl"], mesh=mesh)
-        with section("loss: views (rest)"):
-            terms.update(R._view_losses(out, tgt, cfg, perceptual))
-        if crops is not None:
-            with section("render: crops (rest)"):
-                oc = avatar.render(crops["cameras"], crops["pose"], crops["expression"], crops["transl"], mesh=mesh)
-            with section("loss: crops (rest)"):
-                for k, v in R._view_losses(oc, crops, cfg, perceptual).items():
-                    terms["crop_" + k] = cfg.loss.crop_weight * v
-        if cfg.loss.lap > 0 and avatar.dmtet is not None:
-            terms["lap"] = cfg.loss.lap * laplacian_normal_loss(mesh.verts, mesh.faces)
-        if cfg.loss.sdf_reg > 0 and avatar.dmtet is not None:
-            w = cfg.loss.sdf_reg * max(0.0, 1.0 - step / iters)
-            terms["sdf_reg"] = w * sdf_reg_loss(avatar.dmtet.sdf, avatar.dmtet.edges)
+        terms = objective(mesh, step, s["gen"])
         with section("loss: sum + isfinite"):
             total = sum(terms.values())
             torch.isfinite(total).item()
@@ -209,6 +200,8 @@ def iteration(cfg, s, step: int, iters: int) -> None:
             total.backward()
         with section("optimizer step (Adam)"):
             opt.step()
+            if cfg.model.sdf_band_cells > 0 and avatar.dmtet is not None:
+                avatar.dmtet.clamp_sdf_(cfg.model.sdf_band_cells)
 
 
 def generate(kind: str, data: Path, overrides: list[str]) -> Path:

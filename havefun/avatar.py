@@ -22,12 +22,13 @@ from typing import Optional
 import torch
 from torch import nn
 
-from havefun.body import canonical_to_pose
+from havefun.body import ModelFileError, canonical_to_pose, load_model
 from havefun.body.base import ParametricModel
 from havefun.geometry import DMTet, TemplateMesh, require_nonempty, transfer_skinning
 from havefun.geometry.drivable import DrivableMesh
 from havefun.geometry.openings import cut_openings, template_openings
-from havefun.render import Cameras, render_mesh
+from havefun.io import atomic_path
+from havefun.render import Cameras, render_mesh, vertex_normals
 from havefun.texture import TextureField
 
 __all__ = ["TextureConfig", "RepresentationConfig", "AvatarConfig", "Avatar", "DrivableMesh", "METHODS", "load_avatar_model"]
@@ -189,8 +190,6 @@ class Avatar(nn.Module):
         """``(posed [U, Vm, 3], unit vertex normals [U, Vm, 3])`` of ``mesh`` in the poses ``transforms``;
         reused from an earlier call on the same mesh object with equal transforms and expressions (and
         the same grad mode): one LBS and one normal computation per iteration for the views and crops."""
-        from havefun.render import vertex_normals
-
         use_expr = mesh.E is not None and expr_u is not None and expr_u.shape[-1] > 0
         e = expr_u if use_expr else None
         grad = torch.is_grad_enabled()
@@ -273,8 +272,6 @@ class Avatar(nn.Module):
         return avatar.to(device)
 
     def save(self, path) -> Path:
-        from havefun.io import atomic_path
-
         path = Path(path)
         with atomic_path(path) as tmp:
             torch.save(self.state(), tmp)
@@ -297,8 +294,6 @@ class Avatar(nn.Module):
 def load_avatar_model(state: dict, device="cpu", model_dir=None) -> ParametricModel:
     """The parametric model an avatar checkpoint was made with (``state["model"]``, the model's
     ``spec``: backend, kind, model file and options), ``model_dir`` replacing the recorded file."""
-    from havefun.body import ModelFileError, load_model
-
     spec = dict(state.get("model") or {"backend": "anny", "kind": state["kind"]})
     kind = spec.pop("kind", state["kind"])
     if model_dir is not None:

@@ -192,7 +192,7 @@ class ReconstructConfig:
     # iteration ~10x slower than 1 (OpenMP spinning against the Warp thread and other jobs).
     # out_dir/checkpoint.pt: auto = resume it when it was made with the same settings (config hash, subject,
     # shots, prior), else start over and say why; strict = resume a matching one, refuse any other;
-    # never = start over (true/false mean auto/never). See havefun/reconstruct.py and docs/RELIABILITY.md.
+    # never = start over (true/false mean auto/never). See havefun/checkpoint.py and docs/RELIABILITY.md.
     resume: str = "auto"
     progress: bool = True
     stop_after: Optional[int] = None  # stop (as if killed) after this many iterations (tests)

@@ -223,7 +223,7 @@ def test_rgb_region_decides_where_colours_are_compared(region, hand_subject, tmp
     (the surface overshooting the silhouette is not painted background-white); inside they do."""
     from types import SimpleNamespace
 
-    from havefun.reconstruct import _view_losses
+    from havefun.objective import view_losses
 
     cfg = _cfg(hand_subject, tmp_path, f"loss.rgb_region={region}", "loss.normal=0", "loss.depth=0", "loss.rgb_band=0")
     torch.manual_seed(0)
@@ -232,7 +232,7 @@ def test_rgb_region_decides_where_colours_are_compared(region, hand_subject, tmp
     tgt = {"rgb": torch.rand(1, 16, 16, 3), "mask": mask}
     rgb = torch.rand(1, 16, 16, 3, requires_grad=True)
     out = SimpleNamespace(rgb=rgb, mask=torch.ones(1, 16, 16, 1))
-    terms = _view_losses(out, tgt, cfg, lambda a, b: ((a - b) ** 2).mean())
+    terms = view_losses(out, tgt, cfg.loss, lambda a, b: ((a - b) ** 2).mean())
     (terms["rgb"] + terms["perceptual"]).backward()
     g = rgb.grad.abs().sum(-1)[0]
     assert g[4:12, 4:12].min() > 0  # inside the subject: compared in both modes
@@ -242,7 +242,7 @@ def test_rgb_region_decides_where_colours_are_compared(region, hand_subject, tmp
     # loss.rgb_band: no colour gradient within that many pixels of the mask's outline either
     cfg = _cfg(hand_subject, tmp_path, f"loss.rgb_region={region}", "loss.normal=0", "loss.depth=0", "loss.rgb_band=1")
     rgb.grad = None
-    terms = _view_losses(out, tgt, cfg, lambda a, b: ((a - b) ** 2).mean())
+    terms = view_losses(out, tgt, cfg.loss, lambda a, b: ((a - b) ** 2).mean())
     (terms["rgb"] + terms["perceptual"]).backward()
     g = rgb.grad.abs().sum(-1)[0]
     assert g[3:13, 3:13][[0, -1, 1, -2]].max() == 0 and g[3:13, 3:5].max() == 0  # the ring 3..4 and 11..12 around the edge

@@ -24,7 +24,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator, Sequence
 
-__all__ = ["OutputError", "check_overrides", "describe", "diagnose", "one_line_errors", "require_arguments"]
+__all__ = ["OutputError", "ReconstructionError", "check_overrides", "describe", "diagnose", "one_line_errors", "require_arguments"]
+
+
+class ReconstructionError(RuntimeError):
+    """A reconstruction cannot go on (NaN loss, empty surface, bad input, a checkpoint that cannot be
+    resumed); the message says why (:mod:`havefun.reconstruct`, :mod:`havefun.objective`,
+    :mod:`havefun.checkpoint`; the reconstruct app prints it as one line)."""
 
 
 class OutputError(OSError):
