@@ -4,6 +4,7 @@ Torch runs on one intra-op thread: the tested ops are small and Warp's CPU kerne
 single-threaded; on a shared 2-core machine a second torch thread stalls at OpenMP barriers and made
 the suite several times slower.
 
+``hand_subject``: the tiny hand the reconstruction tests run on (with tests/reconstruct_helpers.py).
 ``synthetic_model_dir``: synthetic SMPL-X / MANO files in the real formats.
 ``tiny_workflow``: the Snakemake workflow on the tiny test config (``.test/config.yaml``), run
 locally once per session; tests/test_workflow.py checks it and tests/cluster/ compares the SLURM
@@ -60,6 +61,17 @@ def tiny_workflow(snakemake_tiny, tmp_path_factory) -> Path:
     if r.returncode != 0:
         pytest.fail(f"the tiny workflow failed locally:\n{r.stderr[-4000:]}")
     return wd
+
+
+@pytest.fixture(scope="module")
+def hand_subject(tmp_path_factory):
+    """A noise-free 48² hand (seed 21, 2 training and 3 evaluation views): the subject of
+    tests/test_reconstruct.py and tests/test_reliability.py (tests/data has hand subjects of its own)."""
+    from havefun.body import load_model
+    from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject
+
+    cfg = BenchmarkConfig(kind="hand", resolution=48, supersample=1, n_train=2, n_eval=3, texture_resolution=64, noise=NoiseConfig(level=0.0))
+    return generate_subject(load_model("hand"), "hand", 21, tmp_path_factory.mktemp("subj") / "hand", cfg)
 
 
 @pytest.fixture(scope="session")

@@ -15,30 +15,13 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from havefun.body import load_model
-from havefun.config import register_configs
 from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject
 from havefun.reconstruct import ReconstructionError, reconstruct
+from reconstruct_helpers import reconstruct_config as _cfg
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = str(ROOT / "configs")
-register_configs()
-
-
-@pytest.fixture(scope="module")
-def hand_subject(tmp_path_factory):
-    cfg = BenchmarkConfig(kind="hand", resolution=48, supersample=1, n_train=2, n_eval=3, texture_resolution=64, noise=NoiseConfig(level=0.0))
-    return generate_subject(load_model("hand"), "hand", 21, tmp_path_factory.mktemp("subj") / "hand", cfg)
-
-
-def _cfg(subject_dir, out_dir, *overrides, kind="hand"):
-    with initialize_config_dir(version_base="1.3", config_dir=CONFIGS):
-        cfg = compose("reconstruct", overrides=[f"data.subject_dir={subject_dir}", f"out_dir={out_dir}", f"subject={kind}",
-                                                "preset=test", "data.shots=2", "progress=false", *overrides])
-    return OmegaConf.to_object(cfg)
 
 
 def _state(path):
