@@ -11,25 +11,9 @@ import torch
 
 from havefun.render.rasterize import antialias, edge_topology, interpolate, rasterize
 
+from .scenes import clip_from_pixels, random_scene
+
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-
-
-def clip_from_pixels(pix_nx2, H: int, W: int, z_ndc=0.0, w=1.0) -> torch.Tensor:
-    pix = torch.as_tensor(pix_nx2, dtype=torch.float64)
-    n = pix.shape[0]
-    z = torch.as_tensor(z_ndc, dtype=torch.float64).expand(n)
-    w = torch.as_tensor(w, dtype=torch.float64).expand(n)
-    return torch.stack([(2.0 * pix[:, 0] / W - 1.0) * w, (2.0 * pix[:, 1] / H - 1.0) * w, z * w, w], -1).float()
-
-
-def random_scene(B=2, V=24, F=10, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    xy = (torch.rand(B, V, 2, generator=g) * 2 - 1) * 1.2
-    w = torch.rand(B, V, 1, generator=g) + 1.0
-    z = torch.rand(B, V, 1, generator=g) * 1.8 - 0.9
-    pos = torch.cat([xy * w, z * w, w], -1)
-    tri = torch.stack([torch.randperm(V, generator=g)[:3] for _ in range(F)]).int()
-    return pos, tri, g
 
 
 def octahedron_scene(B=2, seed=0):

@@ -9,17 +9,9 @@ import torch
 
 from havefun.render.rasterize import interpolate, rasterize
 
+from .scenes import random_scene
+
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-
-
-def random_scene(B=2, V=24, F=10, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    xy = (torch.rand(B, V, 2, generator=g) * 2 - 1) * 1.2
-    w = torch.rand(B, V, 1, generator=g) + 1.0
-    z = torch.rand(B, V, 1, generator=g) * 1.8 - 0.9
-    pos = torch.cat([xy * w, z * w, w], -1)
-    tri = torch.stack([torch.randperm(V, generator=g)[:3] for _ in range(F)]).int()
-    return pos, tri, g
 
 
 def _explicit(attr, rast, tri):

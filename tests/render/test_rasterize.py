@@ -8,31 +8,12 @@ import torch
 
 from havefun.render.rasterize import interpolate, rasterize
 
+from .scenes import clip_from_pixels, random_scene
+
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 
 # ----------------------------------------------------------------------------------------- helpers
-def clip_from_pixels(pix_nx2, H: int, W: int, z_ndc=0.0, w=1.0) -> torch.Tensor:
-    """Clip-space points ``[N, 4]`` whose pixel coordinates (x right, y = row down) are ``pix``."""
-    pix = torch.as_tensor(pix_nx2, dtype=torch.float64)
-    n = pix.shape[0]
-    z = torch.as_tensor(z_ndc, dtype=torch.float64).expand(n)
-    w = torch.as_tensor(w, dtype=torch.float64).expand(n)
-    x_ndc = 2.0 * pix[:, 0] / W - 1.0
-    y_ndc = 2.0 * pix[:, 1] / H - 1.0
-    return torch.stack([x_ndc * w, y_ndc * w, z * w, w], -1).float()
-
-
-def random_scene(B=2, V=24, F=10, seed=0, spread=1.2):
-    g = torch.Generator().manual_seed(seed)
-    xy = (torch.rand(B, V, 2, generator=g) * 2 - 1) * spread
-    w = torch.rand(B, V, 1, generator=g) + 1.0
-    z = torch.rand(B, V, 1, generator=g) * 1.8 - 0.9
-    pos = torch.cat([xy * w, z * w, w], -1)
-    tri = torch.stack([torch.randperm(V, generator=g)[:3] for _ in range(F)]).int()
-    return pos, tri
-
-
 def boundary_band(ids_a: torch.Tensor, ids_b: torch.Tensor) -> torch.Tensor:
     """Pixels next to an id discontinuity in either image (4-neighbourhood), [B, H, W] bool."""
     band = torch.zeros_like(ids_a, dtype=torch.bool)
@@ -66,7 +47,7 @@ def ids(rast: torch.Tensor) -> torch.Tensor:
 class TestAgainstReference:
     @pytest.mark.parametrize("seed", [0, 1, 2])
     def test_random_scene(self, device, seed):
-        pos, tri = random_scene(seed=seed)
+        pos, tri, _ = random_scene(seed=seed)
         pos, tri = pos.to(device), tri.to(device)
         r_wp = rasterize(pos, tri, (24, 32))
         r_ref = rasterize(pos, tri, (24, 32), backend="torch")
@@ -76,7 +57,7 @@ class TestAgainstReference:
 
     def test_many_small_and_big_triangles(self, device):
         # big triangles span many 8x8 tiles (work items); small ones one
-        pos, tri = random_scene(B=2, V=60, F=40, seed=3, spread=1.5)
+        pos, tri, _ = random_scene(B=2, V=60, F=40, seed=3, spread=1.5)
         pos, tri = pos.to(device), tri.to(device)
         r_wp = rasterize(pos, tri, (40, 56))
         r_ref = rasterize(pos, tri, (40, 56), backend="torch")
@@ -85,7 +66,7 @@ class TestAgainstReference:
     def test_mostly_off_screen_like_a_crop(self, device):
         # a crop's view: most triangles beyond one side of the frustum (the count kernel's early
         # out), some straddling it; and the same vertices snapped to just outside each border
-        pos, tri = random_scene(B=3, V=200, F=300, seed=7, spread=4.0)
+        pos, tri, _ = random_scene(B=3, V=200, F=300, seed=7, spread=4.0)
         edge = pos.clone()
         edge[..., 0] = torch.where(edge[..., 0].abs() > edge[..., 3], torch.sign(edge[..., 0]) * edge[..., 3] * 1.0001, edge[..., 0])
         for p in (pos, edge):
@@ -95,21 +76,21 @@ class TestAgainstReference:
             assert_rast_close(r_wp, rasterize(p, t, (16, 20), backend="torch"))
 
     def test_deterministic(self, device):
-        pos, tri = random_scene(seed=4, F=30)
+        pos, tri, _ = random_scene(seed=4, F=30)
         pos, tri = pos.to(device), tri.to(device)
         a = rasterize(pos, tri, (24, 32))
         b = rasterize(pos, tri, (24, 32))
         assert torch.equal(a, b)
 
     def test_batch_matches_single_views(self, device):
-        pos, tri = random_scene(seed=5)
+        pos, tri, _ = random_scene(seed=5)
         pos, tri = pos.to(device), tri.to(device)
         both = rasterize(pos, tri, (24, 32))
         for b in range(2):
             assert torch.equal(both[b], rasterize(pos[b : b + 1], tri, (24, 32))[0])
 
     def test_float64_input_is_cast(self, device):
-        pos, tri = random_scene(seed=6)
+        pos, tri, _ = random_scene(seed=6)
         pos, tri = pos.to(device), tri.to(device)
         r64 = rasterize(pos.double(), tri, (24, 32))
         assert r64.dtype == torch.float32
@@ -308,7 +289,7 @@ def _fd_scene(device):
 class TestGradients:
     def test_warp_vs_torch_twin(self, device):
         for seed in (0, 7):
-            pos, tri = random_scene(seed=seed)
+            pos, tri, _ = random_scene(seed=seed)
             pos, tri = pos.to(device), tri.to(device)
             g = torch.Generator().manual_seed(seed + 100)
             cot = torch.randn(2, 24, 32, 4, generator=g).to(device)
