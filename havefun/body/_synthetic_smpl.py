@@ -24,7 +24,9 @@ from __future__ import annotations
 import pickle
 import sys
 import types
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import roma
@@ -241,24 +243,32 @@ class _FakeCh:
         return dict(self.__dict__)
 
 
-def _dump_py2_pickle(obj: dict, path: Path) -> None:
-    """Protocol-2 pickle with the module paths of the 2017 Python-2 files (``chumpy.ch``,
-    ``numpy.core.multiarray``, ``scipy.sparse.csc``, ``copy_reg``, ``__builtin__``)."""
-    mods = {"chumpy": types.ModuleType("chumpy"), "chumpy.ch": types.ModuleType("chumpy.ch")}
+@contextmanager
+def stand_in_modules(mods: dict[str, types.ModuleType]) -> Iterator[None]:
+    """``sys.modules`` holds ``mods`` (name -> module) inside the block, so that pickle finds classes
+    under those module paths (a chumpy without chumpy); afterwards each name is what it was before."""
     saved = {k: sys.modules.get(k) for k in mods}
-    cls = type("Ch", (_FakeCh,), {"__module__": "chumpy.ch", "__qualname__": "Ch"})
-    mods["chumpy.ch"].Ch = cls
-    mods["chumpy"].ch = mods["chumpy.ch"]
     sys.modules.update(mods)
     try:
-        obj = {k: (cls(v.x) if isinstance(v, _FakeCh) else v) for k, v in obj.items()}
-        data = pickle.dumps(obj, protocol=2, fix_imports=True)
+        yield
     finally:
         for k, v in saved.items():
             if v is None:
                 sys.modules.pop(k, None)
             else:
                 sys.modules[k] = v
+
+
+def _dump_py2_pickle(obj: dict, path: Path) -> None:
+    """Protocol-2 pickle with the module paths of the 2017 Python-2 files (``chumpy.ch``,
+    ``numpy.core.multiarray``, ``scipy.sparse.csc``, ``copy_reg``, ``__builtin__``)."""
+    mods = {"chumpy": types.ModuleType("chumpy"), "chumpy.ch": types.ModuleType("chumpy.ch")}
+    cls = type("Ch", (_FakeCh,), {"__module__": "chumpy.ch", "__qualname__": "Ch"})
+    mods["chumpy.ch"].Ch = cls
+    mods["chumpy"].ch = mods["chumpy.ch"]
+    with stand_in_modules(mods):
+        obj = {k: (cls(v.x) if isinstance(v, _FakeCh) else v) for k, v in obj.items()}
+        data = pickle.dumps(obj, protocol=2, fix_imports=True)
     for new, old in ((b"numpy._core.multiarray", b"numpy.core.multiarray"), (b"numpy._core.numeric", b"numpy.core.numeric"),
                      (b"scipy.sparse._csc", b"scipy.sparse.csc"), (b"scipy.sparse._csr", b"scipy.sparse.csr")):
         data = data.replace(b"c" + new + b"\n", b"c" + old + b"\n")  # GLOBAL opcodes: "c<module>\n<name>\n"

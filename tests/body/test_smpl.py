@@ -394,21 +394,13 @@ def test_bad_pickles_give_clear_errors(tmp_path):
     # a chumpy expression (another chumpy class, no stored value) cannot be evaluated without chumpy
     import types
 
-    saved = {k: sys.modules.get(k) for k in ("chumpy", "chumpy.ch_ops")}
     mod = types.ModuleType("chumpy.ch_ops")
     add = type("add", (), {"__module__": "chumpy.ch_ops", "__qualname__": "add"})
     mod.add = add
-    sys.modules.update({"chumpy": types.ModuleType("chumpy"), "chumpy.ch_ops": mod})
-    try:
+    with syn.stand_in_modules({"chumpy": types.ModuleType("chumpy"), "chumpy.ch_ops": mod}):
         expr = add()
         expr.__dict__.update(a=np.zeros(3), b=np.ones(3))
         p.write_bytes(pickle.dumps({**syn._mano_arrays(2, "right"), "shapedirs": expr}, protocol=2))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                sys.modules.pop(k, None)
-            else:
-                sys.modules[k] = v
     with pytest.raises(ModelFileError, match=r"key 'shapedirs' is a chumpy expression \(chumpy.ch_ops.add\) without a stored value"):
         load_model("hand", backend="mano", model_dir=tmp_path)
     p.write_bytes(pickle.dumps([1, 2, 3], protocol=2))
