@@ -322,8 +322,17 @@ class _SMPLFamily(ParametricModel):
         return (feat @ self.pose_dirs.to(rot.dtype)).reshape(rot.shape[0], -1, 3)
 
     # ------------------------------------------------------------------ native parameters
-    def _hand_pose(self, pose, side_key: str, hand_pca: bool, flat_hand_mean: bool, fn: str) -> torch.Tensor:
-        """[B, 15, 3] native axis-angle of one hand from ``pose`` ([B, 45], [B, 15, 3] or PCA [B, n])."""
+    def _hand_pose(self, given, bsz: int, side_key: str, hand_pca: bool, flat_hand_mean: bool, fn: str, name: str) -> torch.Tensor:
+        """[B, 15, 3] native axis-angle of one hand from ``given`` ([B, 45], [B, 15, 3], PCA [B, n] with
+        ``hand_pca``, or None: zeros, never read as PCA); ``name`` is how a wrong shape's message calls it."""
+        if given is None:
+            pose = torch.zeros(bsz, 45, dtype=self.dtype, device=self.device)
+            hand_pca = False
+        else:
+            pose = torch.as_tensor(given, dtype=self.dtype, device=self.device)
+            pose = pose.reshape(pose.shape[0], -1).expand(bsz, -1)
+            if not hand_pca and pose.shape[1] != 45:
+                raise ValueError(f"{fn}: {name} must be [B, 45] or [B, 15, 3] (or PCA with hand_pca=True), got {tuple(pose.shape)}")
         if hand_pca:
             comps = getattr(self, f"_hands_components{side_key}", None)
             if comps is None:
@@ -430,14 +439,7 @@ class SMPLXModel(_SMPLFamily):
             parts.append(self._as_batch(fn, name, v, 3, bsz))
         pose = torch.cat(parts, 1).reshape(bsz, 25, 3)
         for key, given in (("l", left_hand_pose), ("r", right_hand_pose)):
-            if given is None:
-                hp = torch.zeros(bsz, 45, dtype=self.dtype, device=self.device)
-            else:
-                hp = torch.as_tensor(given, dtype=self.dtype, device=self.device)
-                hp = hp.reshape(hp.shape[0], -1).expand(bsz, -1)
-                if not hand_pca and hp.shape[1] != 45:
-                    raise ValueError(f"{fn}: a hand pose must be [B, 45] or [B, 15, 3] (or PCA with hand_pca=True), got {tuple(hp.shape)}")
-            pose = torch.cat([pose, self._hand_pose(hp, key, hand_pca and given is not None, flat_hand_mean, fn)], 1)
+            pose = torch.cat([pose, self._hand_pose(given, bsz, key, hand_pca, flat_hand_mean, fn, "a hand pose")], 1)
         return pose, self._as_batch(fn, "transl", transl, 3, bsz)
 
 
@@ -498,14 +500,7 @@ class MANOModel(_SMPLFamily):
         fn = "MANOModel.pose_from_params()"
         bsz = self._batch_of(global_orient, hand_pose, transl)
         go = self._as_batch(fn, "global_orient", global_orient, 3, bsz)
-        if hand_pose is None:
-            hp = torch.zeros(bsz, 45, dtype=self.dtype, device=self.device)
-        else:
-            hp = torch.as_tensor(hand_pose, dtype=self.dtype, device=self.device)
-            hp = hp.reshape(hp.shape[0], -1).expand(bsz, -1)
-            if not hand_pca and hp.shape[1] != 45:
-                raise ValueError(f"{fn}: hand_pose must be [B, 45] or [B, 15, 3] (or PCA with hand_pca=True), got {tuple(hp.shape)}")
-        fingers = self._hand_pose(hp, "", hand_pca and hand_pose is not None, flat_hand_mean, fn)  # native [B, 15, 3]
+        fingers = self._hand_pose(hand_pose, bsz, "", hand_pca, flat_hand_mean, fn, "hand_pose")  # native [B, 15, 3]
         q = self.frame_rotation.to(self.dtype)
         root = axis_angle_to_matrix(go) @ q.T
         pose = torch.cat([_matrix_to_axis_angle(root)[:, None], fingers @ q.T], 1)
