@@ -35,47 +35,19 @@ import re
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
 import torch
-from omegaconf import MISSING
 
 from havefun.app import hydra_app, resolve_device
+from havefun.config import AnimateConfig, register_configs
 from havefun.geometry import EmptySurfaceError
 from havefun.geometry.drivable import DrivableMesh
 
 __all__ = ["AnimateConfig", "drivable_mesh", "frame_motion", "load_motions", "animate", "main"]
 
 COLOR_MODES = ("field", "vertex")
-
-
-@dataclass
-class AnimateConfig:
-    run_dir: str = MISSING  # a reconstruction run folder (holds avatar.pt and meta.json)
-    motions: Optional[list[str]] = None  # built-in motion names; None = all for the avatar's kind; [] = none
-    bvh: list[str] = field(default_factory=list)  # BVH files, retargeted to the avatar's rig (Anny or SMPL-X)
-    bvh_joint_map: str = "auto"  # auto | cmu | mixamo (havefun.motion.JOINT_MAPS)
-    bvh_axes: str = "y_up"  # y_up | z_up: the BVH files' world frame
-    fps: float = 30.0  # built-in motions are sampled at this rate, BVH files resampled to it
-    frame_step: int = 1  # keep every k-th frame (fps / k): quick previews
-    resolution: int = 256  # square video frames, a multiple of 16 (the H.264 macroblock)
-    orbit: float = 0.0  # degrees the camera orbits about +Y over each clip (0 = a fixed camera)
-    azimuth: float = 0.0  # camera azimuth (degrees; 0 = the front, +Z)
-    color: str = "field"  # field (per pixel, the optimizer's render) | vertex (per vertex)
-    turntable: bool = True
-    turntable_frames: int = 72
-    sheet_columns: int = 8
-    sheet_tile: int = 160
-    out_dir: Optional[str] = None  # default: <run_dir>/animate
-    export: bool = True  # GLB + HTML viewer + OBJ/MTL/PNG
-    texture_resolution: int = 1024  # baked UV atlas (export)
-    require_viewer: bool = False  # fail (instead of skipping it with a warning) when the viewer cannot be written
-    device: str = "auto"
-    model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
-    batch_size: int = 32  # frames per LBS batch
-    render_batch: int = 4  # frames per rasterizer call
 
 
 def drivable_mesh(avatar, color: str = "field", name: str = "avatar") -> DrivableMesh:
@@ -358,7 +330,7 @@ def animate(cfg: AnimateConfig) -> dict:
     return summary
 
 
-@hydra_app("animate", schema=AnimateConfig, required=("run_dir",), example="run_dir=results/reconstruct/RUN", errors=(EmptySurfaceError,))
+@hydra_app("animate", register=register_configs, required=("run_dir",), example="run_dir=results/reconstruct/RUN", errors=(EmptySurfaceError,))
 def main(cfg: AnimateConfig) -> None:
     animate(cfg)
 

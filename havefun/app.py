@@ -2,7 +2,7 @@
 
 :func:`hydra_app` turns a function of the app's config into the app's ``main()``::
 
-    @hydra_app("fit", schema=FitAppConfig, required=("preprocessed", "subject_dir"),
+    @hydra_app("fit", register=register_configs, required=("preprocessed", "subject_dir"),
                example="preprocessed=OUT subject_dir=SUBJECT kind=body", errors=(DatasetError,))
     def main(cfg: FitAppConfig) -> None:
         run(cfg)
@@ -72,7 +72,8 @@ def hydra_app(name: str, *, schema: type | None = None, register: Callable[[], N
     ``name``: the app, as its error lines name it (``fit: error: ...``).
     ``config``: its Hydra config, ``configs/<config>.yaml`` (default: ``name``).
     ``schema``: the dataclass stored in the ConfigStore as ``<config>_schema`` (the config's defaults list
-    names it); or ``register``: a function that stores the schemas (``havefun.config.register_configs``).
+    names it); or ``register``: a function that stores the schemas, called with the config's name
+    (``havefun.config.register_configs``, which holds every app's schema, stores that app's).
     ``required``: keys the command line must give (``out_dir``, ...); ``example``: the command line the
     error line suggests. ``run_dir``: the key Hydra makes its run folder of (checked writable before Hydra).
     ``errors``: the app's own user-error classes besides ``ValueError`` and ``OSError``.
@@ -81,7 +82,7 @@ def hydra_app(name: str, *, schema: type | None = None, register: Callable[[], N
 
     def decorate(fn: Callable) -> Callable[[], None]:
         if register is not None:
-            register()
+            register(config_name)
         if schema is not None:
             from hydra.core.config_store import ConfigStore
 

@@ -11,25 +11,12 @@ leaves an earlier subject as it was (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Optional
-
-from omegaconf import MISSING
-
 from havefun.app import hydra_app
+from havefun.config import FitAppConfig, library_config, register_configs
 from havefun.data import DatasetError
 from havefun.fitting.fit import FitConfig
 
 __all__ = ["FitAppConfig", "main"]
-
-
-@dataclass
-class FitAppConfig(FitConfig):
-    preprocessed: str = MISSING  # the preprocess stage's output folder
-    subject_dir: str = MISSING  # the subject to write
-    name: Optional[str] = None  # subject name (default: the folder name)
-    eval_from: Optional[str] = None  # copy this subject's eval split in (benchmarks)
-    threads: Optional[int] = 1  # torch intra-op threads (None = torch's default)
 
 
 def run(cfg: FitAppConfig):
@@ -42,13 +29,13 @@ def run(cfg: FitAppConfig):
                   inputs={"preprocessed": cfg.preprocessed, "eval_from": cfg.eval_from})
     if cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))
-    lib = FitConfig(**{f.name: getattr(cfg, f.name) for f in fields(FitConfig)})
+    lib = library_config(cfg, FitConfig)
     out = fit_album(cfg.preprocessed, cfg.subject_dir, lib, eval_from=cfg.eval_from, name=cfg.name)
     print(f"fit: subject written to {out}")
     return out
 
 
-@hydra_app("fit", schema=FitAppConfig, required=("preprocessed", "subject_dir"),
+@hydra_app("fit", register=register_configs, required=("preprocessed", "subject_dir"),
            example="preprocessed=OUT subject_dir=SUBJECT kind=body", errors=(DatasetError,))
 def main(cfg: FitAppConfig) -> None:
     run(cfg)

@@ -14,35 +14,11 @@ subject there as it was (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Optional
-
-from omegaconf import MISSING
-
 from havefun.app import hydra_app
 from havefun.body import ModelFileError
-from havefun.config import ModelOptions
+from havefun.config import GenerateConfig, register_configs
 
 __all__ = ["GenerateConfig", "main"]
-
-
-@dataclass
-class GenerateConfig:
-    kind: str = MISSING  # body | hand
-    split: str = "eval"  # eval (reported tables) | val (tuning) | prior (the diffusion prior), docs/DATA.md
-    index: int = 0
-    out_dir: str = MISSING
-    resolution: int = 512
-    supersample: int = 2
-    n_eval: int = 24
-    texture_resolution: int = 1024
-    shading: bool = True
-    noise_level: float = 0.0
-    overwrite: bool = True  # replace an earlier subject in out_dir (a folder with subject.json; never another folder)
-    body_model: str = "anny"  # anny | smplx
-    hand_model: str = "anny"  # anny | mano
-    model_dir: Optional[str] = None  # folder with the SMPL-X / MANO files (default $HAVEFUN_MODEL_DIR)
-    model_options: ModelOptions = field(default_factory=ModelOptions)
 
 
 def generate(cfg: GenerateConfig):
@@ -65,7 +41,7 @@ def generate(cfg: GenerateConfig):
     return generate_subject(model, cfg.kind, subject_seed(cfg.split, cfg.index), cfg.out_dir, bcfg, name=name, overwrite=cfg.overwrite)
 
 
-@hydra_app("generate", schema=GenerateConfig, required=("kind", "out_dir"),
+@hydra_app("generate", register=register_configs, required=("kind", "out_dir"),
            example="kind=body split=eval index=0 out_dir=results/benchmark/body_eval_000", errors=(ModelFileError,))
 def main(cfg: GenerateConfig) -> None:
     print(generate(cfg))

@@ -13,21 +13,13 @@ docs/RELIABILITY.md.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, fields
-
-from omegaconf import MISSING
 
 from havefun.app import hydra_app
+from havefun.config import PreprocessAppConfig, library_config, register_configs
 from havefun.data.photos import PreprocessConfig
 from havefun.data.photos.mediapipe_env import MediapipeEnvError
 
 __all__ = ["PreprocessAppConfig", "main"]
-
-
-@dataclass
-class PreprocessAppConfig(PreprocessConfig):
-    photos: str = MISSING  # the folder of photos
-    out_dir: str = MISSING  # the preprocessed album
 
 
 def run(cfg: PreprocessAppConfig):
@@ -36,7 +28,7 @@ def run(cfg: PreprocessAppConfig):
 
     # the album is replaced as a whole: never over the photos, nor over a folder someone else wrote
     check_out_dir(cfg.out_dir, app="preprocess", markers=("preprocess.json",), own=("images",), inputs={"photos": cfg.photos})
-    lib = PreprocessConfig(**{f.name: getattr(cfg, f.name) for f in fields(PreprocessConfig)})
+    lib = library_config(cfg, PreprocessConfig)
     results = preprocess_album(cfg.photos, cfg.out_dir, lib)
     ok = sum(r.ok for r in results)
     print(f"preprocess: {ok} of {len(results)} photos usable -> {cfg.out_dir}")
@@ -46,7 +38,7 @@ def run(cfg: PreprocessAppConfig):
     return results
 
 
-@hydra_app("preprocess", schema=PreprocessAppConfig, required=("photos", "out_dir"),
+@hydra_app("preprocess", register=register_configs, required=("photos", "out_dir"),
            example="photos=ALBUM out_dir=results/photos/me/preprocessed kind=body", errors=(MediapipeEnvError,))
 def main(cfg: PreprocessAppConfig) -> None:
     run(cfg)

@@ -28,13 +28,12 @@ import io
 import json
 import math
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-from omegaconf import MISSING
-
 from havefun.app import hydra_app
+from havefun.config import TablesConfig, register_configs
 from havefun.io import atomic_path
 from havefun.variants import ABLATIONS, parse_variant
 
@@ -95,14 +94,6 @@ TITLES = {
 #: the tables make_table knows: the comparison, the ablations of havefun.variants.ABLATIONS, the seeds
 #: (the keys of rules/common.smk's TABLE_RUNS)
 TABLES = ["comparison", *ABLATIONS, "seeds"]
-
-
-@dataclass
-class TablesConfig:
-    table: str = MISSING  # one of TABLES, "stage_costs", "summary" or "publish" (inputs: [a run's results/]; out_dir: the checkout)
-    inputs: list[str] = field(default_factory=list)  # metrics.json files
-    out_dir: str = MISSING
-    name: Optional[str] = None  # file stem (default: the table name)
 
 
 @dataclass(frozen=True)
@@ -754,7 +745,7 @@ def write_table(cfg: TablesConfig) -> tuple[Path, Path]:
     return out / f"{stem}.md", out / f"{stem}.csv"
 
 
-@hydra_app("tables", schema=TablesConfig, required=("table", "out_dir"),
+@hydra_app("tables", register=register_configs, required=("table", "out_dir"),
            example="table=comparison 'inputs=[a/metrics.json,b/metrics.json]' out_dir=results/tables")
 def main(cfg: TablesConfig) -> None:
     md, _ = write_table(cfg)

@@ -123,14 +123,12 @@ def check_app_overrides(cfg, configs_dir):
         from hydra import initialize_config_dir
         from hydra.core.global_hydra import GlobalHydra
 
-        import havefun.animate  # noqa: F401  (each app registers its schema on import)
-        import havefun.fit  # noqa: F401
-        import havefun.preprocess  # noqa: F401
         from havefun.config import register_configs
+
+        register_configs()  # every app's schema (havefun/config/)
     except ImportError as e:
         print(f"note: the *_overrides lists are not checked before the jobs run (cannot import havefun here: {e})", file=sys.stderr)
         return
-    register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(version_base="1.3", config_dir=os.path.abspath(configs_dir)):
         for where, app, base, extra in lists:

@@ -39,9 +39,8 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 import torch.nn.functional as F
-from omegaconf import MISSING
-
 from havefun.app import hydra_app
+from havefun.config import TrainPriorAppConfig, register_configs
 from havefun.guidance.base import relative_view
 from havefun.guidance.own_prior import (
     OwnPrior,
@@ -623,30 +622,6 @@ def evaluate_prior(checkpoint, *, n_identities: int = 4, start_index: Optional[i
 
 
 # ------------------------------------------------------------------------------------------ CLI
-@dataclass
-class TrainPriorAppConfig:
-    """The Hydra app's schema (``configs/train_prior.yaml``): a preset (``prior_preset``: ``cpu`` | ``gpu`` | ``test``,
-    see :func:`preset`) and the few settings a user changes; None keeps the preset's value."""
-
-    kind: str = MISSING  # body | hand
-    out: str = MISSING  # checkpoint path (.pt)
-    prior_preset: str = "cpu"  # cpu | gpu | test (named so: `preset` is the reconstruction's config group)
-    steps: Optional[int] = None
-    batch_size: Optional[int] = None
-    identities: Optional[int] = None  # training identities of the prior split
-    device: Optional[str] = None
-    threads: Optional[int] = None
-    workers: Optional[int] = None  # processes rendering the data
-    cache_dir: Optional[str] = None
-    resume: bool = True
-    progress: bool = True
-    eval: bool = False  # then evaluate on held-out prior identities (<out>.eval.json / .png)
-    eval_identities: int = 4
-    eval_steps: int = 30
-    eval_guidance: float = 2.0
-    eval_samples: int = 2
-
-
 def run_app(a: TrainPriorAppConfig) -> Path:
     """Train (and with ``eval`` evaluate) as the app's config says; returns the checkpoint path."""
     if a.kind not in ("body", "hand"):
@@ -676,7 +651,7 @@ def run_app(a: TrainPriorAppConfig) -> Path:
     return Path(ckpt)
 
 
-@hydra_app("train_prior", schema=TrainPriorAppConfig, required=("kind", "out"), example="kind=hand out=results/prior/hand.pt",
+@hydra_app("train_prior", register=register_configs, required=("kind", "out"), example="kind=hand out=results/prior/hand.pt",
            errors=(RuntimeError,))
 def main(cfg: TrainPriorAppConfig) -> None:
     """``python -m havefun.guidance.train_prior kind=hand out=results/prior/hand.pt [prior_preset=cpu|gpu|test] [eval=true] ...``

@@ -1,9 +1,5 @@
-"""Structured config schemas of the Hydra apps (threestudio / Hydra style: a typo or a bad value is
-an error at compose time, before any work starts).
-
-The YAML files under ``configs/`` extend these schemas through their defaults lists; library code
-takes the plain dataclasses (``OmegaConf.to_object(cfg)``).
-"""
+"""The schemas of ``reconstruct`` and of the apps on its subjects and runs (``generate``, ``evaluate``, ``animate``),
+and the parametric-model choice they share (:class:`ModelOptions`). See :mod:`havefun.config`."""
 
 from __future__ import annotations
 
@@ -26,7 +22,8 @@ __all__ = [
     "OptimConfig",
     "ReconstructConfig",
     "EvaluateConfig",
-    "register_configs",
+    "AnimateConfig",
+    "GenerateConfig",
     "validate_reconstruct",
 ]
 
@@ -209,6 +206,52 @@ class EvaluateConfig:
     geometry_points: int = 30000  # points sampled on each surface for the geometry metrics (docs/METRICS.md)
 
 
+@dataclass
+class AnimateConfig:
+    run_dir: str = MISSING  # a reconstruction run folder (holds avatar.pt and meta.json)
+    motions: Optional[list[str]] = None  # built-in motion names; None = all for the avatar's kind; [] = none
+    bvh: list[str] = field(default_factory=list)  # BVH files, retargeted to the avatar's rig (Anny or SMPL-X)
+    bvh_joint_map: str = "auto"  # auto | cmu | mixamo (havefun.motion.JOINT_MAPS)
+    bvh_axes: str = "y_up"  # y_up | z_up: the BVH files' world frame
+    fps: float = 30.0  # built-in motions are sampled at this rate, BVH files resampled to it
+    frame_step: int = 1  # keep every k-th frame (fps / k): quick previews
+    resolution: int = 256  # square video frames, a multiple of 16 (the H.264 macroblock)
+    orbit: float = 0.0  # degrees the camera orbits about +Y over each clip (0 = a fixed camera)
+    azimuth: float = 0.0  # camera azimuth (degrees; 0 = the front, +Z)
+    color: str = "field"  # field (per pixel, the optimizer's render) | vertex (per vertex)
+    turntable: bool = True
+    turntable_frames: int = 72
+    sheet_columns: int = 8
+    sheet_tile: int = 160
+    out_dir: Optional[str] = None  # default: <run_dir>/animate
+    export: bool = True  # GLB + HTML viewer + OBJ/MTL/PNG
+    texture_resolution: int = 1024  # baked UV atlas (export)
+    require_viewer: bool = False  # fail (instead of skipping it with a warning) when the viewer cannot be written
+    device: str = "auto"
+    model_dir: Optional[str] = None  # where the avatar's SMPL-X / MANO file is now, if it moved since reconstruction
+    batch_size: int = 32  # frames per LBS batch
+    render_batch: int = 4  # frames per rasterizer call
+
+
+@dataclass
+class GenerateConfig:
+    kind: str = MISSING  # body | hand
+    split: str = "eval"  # eval (reported tables) | val (tuning) | prior (the diffusion prior), docs/DATA.md
+    index: int = 0
+    out_dir: str = MISSING
+    resolution: int = 512
+    supersample: int = 2
+    n_eval: int = 24
+    texture_resolution: int = 1024
+    shading: bool = True
+    noise_level: float = 0.0
+    overwrite: bool = True  # replace an earlier subject in out_dir (a folder with subject.json; never another folder)
+    body_model: str = "anny"  # anny | smplx
+    hand_model: str = "anny"  # anny | mano
+    model_dir: Optional[str] = None  # folder with the SMPL-X / MANO files (default $HAVEFUN_MODEL_DIR)
+    model_options: ModelOptions = field(default_factory=ModelOptions)
+
+
 def validate_reconstruct(cfg: ReconstructConfig) -> None:
     """Value checks the schema's types cannot express (raised before any work starts)."""
     from havefun.avatar import METHODS
@@ -265,12 +308,3 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"device must be auto, cpu, cuda or cuda:N, got {cfg.device!r}")
     if problems:
         raise ValueError("invalid reconstruction config:\n  " + "\n  ".join(problems))
-
-
-def register_configs() -> None:
-    """Register the schemas with Hydra's ConfigStore (idempotent)."""
-    from hydra.core.config_store import ConfigStore
-
-    cs = ConfigStore.instance()
-    cs.store(name="reconstruct_schema", node=ReconstructConfig)
-    cs.store(name="evaluate_schema", node=EvaluateConfig)
