@@ -1,6 +1,6 @@
 # python -m havefun.reconstruct data.subject_dir=DIR data.shots=4 out_dir=RUN [subject=hand] [preset=paper] [method=template]
 #   [body_model=smplx | hand_model=mano] [model_dir=FOLDER] [model_options.gender=male]  (docs/BODY_MODELS.md)
-# Schema: havefun/config.py (ReconstructConfig); a typo or a bad value fails before any work starts.
+# Schema: havefun/config/reconstruct.py (ReconstructConfig); a typo or a bad value fails before any work starts.
 defaults:
   - reconstruct_schema
   - subject: body              # body | hand: the paper's per-kind losses
