@@ -64,16 +64,15 @@ def resolve_device(name: str) -> "torch.device":
     return torch.device(name)
 
 
-def hydra_app(name: str, *, schema: type | None = None, register: Callable[[], None] | None = None,
+def hydra_app(name: str, *, register: Callable[[str], None] | None = None,
               config: str | None = None, required: Sequence[str] = (), example: str = "",
               run_dir: str | None = None, errors: Sequence[type] = ()) -> Callable[[Callable], Callable[[], None]]:
     """Decorate ``fn(cfg)``, the app's work on its config object; returns the app's ``main()`` (no arguments).
 
     ``name``: the app, as its error lines name it (``fit: error: ...``).
     ``config``: its Hydra config, ``configs/<config>.yaml`` (default: ``name``).
-    ``schema``: the dataclass stored in the ConfigStore as ``<config>_schema`` (the config's defaults list
-    names it); or ``register``: a function that stores the schemas, called with the config's name
-    (``havefun.config.register_configs``, which holds every app's schema, stores that app's).
+    ``register``: called with the config's name, stores its schema in the ConfigStore as ``<config>_schema``
+    (the config's defaults list names it): ``havefun.config.register_configs``, which holds every app's schema.
     ``required``: keys the command line must give (``out_dir``, ...); ``example``: the command line the
     error line suggests. ``run_dir``: the key Hydra makes its run folder of (checked writable before Hydra).
     ``errors``: the app's own user-error classes besides ``ValueError`` and ``OSError``.
@@ -83,10 +82,6 @@ def hydra_app(name: str, *, schema: type | None = None, register: Callable[[], N
     def decorate(fn: Callable) -> Callable[[], None]:
         if register is not None:
             register(config_name)
-        if schema is not None:
-            from hydra.core.config_store import ConfigStore
-
-            ConfigStore.instance().store(name=f"{config_name}_schema", node=schema)
 
         # wraps: Hydra names the job (its log file, ``--help``) and finds relative config paths from the
         # function it is given, unwrapped: the app's own, so ``reconstruct.log`` stays reconstruct.log
