@@ -5,43 +5,11 @@ worker :mod:`~havefun.data.photos._mediapipe_worker` runs there); :mod:`~havefun
 names MediaPipe's keypoints and :mod:`~havefun.data.photos.keypoints` maps them onto the body model.
 """
 
-from havefun.data.photos.keypoints import LAYOUTS, MIRROR_POSE, KeypointMap, keypoint_map
-from havefun.data.photos.landmarks import HAND_BONES, HAND_LANDMARKS, POSE_LANDMARKS
-from havefun.data.photos.preprocess import (
-    PHOTO_EXTS,
-    AlbumError,
-    PhotoError,
-    PhotoResult,
-    PreprocessConfig,
-    count_people,
-    focal_from_exif,
-    list_photos,
-    load_preprocessed,
-    preprocess_album,
-    read_photo,
-    refine_mask,
-    run_mediapipe,
-)
+from havefun.data.photos import keypoints, landmarks, preprocess
+from havefun.data.photos.keypoints import *  # noqa: F401,F403 (its __all__)
+from havefun.data.photos.landmarks import *  # noqa: F401,F403 (its __all__)
+from havefun.data.photos.preprocess import *  # noqa: F401,F403 (its __all__)
 
-__all__ = [
-    "PreprocessConfig",
-    "PhotoError",
-    "AlbumError",
-    "PhotoResult",
-    "POSE_LANDMARKS",
-    "HAND_LANDMARKS",
-    "HAND_BONES",
-    "PHOTO_EXTS",
-    "list_photos",
-    "count_people",
-    "read_photo",
-    "focal_from_exif",
-    "run_mediapipe",
-    "refine_mask",
-    "preprocess_album",
-    "load_preprocessed",
-    "KeypointMap",
-    "keypoint_map",
-    "LAYOUTS",
-    "MIRROR_POSE",
-]
+# the public names are the submodules' own lists, not a copy of them
+# (preprocess re-exports the landmark names for its old module path: listed once)
+__all__ = list(dict.fromkeys([*keypoints.__all__, *landmarks.__all__, *preprocess.__all__]))
