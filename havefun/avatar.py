@@ -111,7 +111,7 @@ class Avatar(nn.Module):
             lo, hi = self.dmtet.grid_verts.min(0).values, self.dmtet.grid_verts.max(0).values
             self.openings = template_openings(verts, faces) if cfg.openings else None
             if init_geometry and cfg.init_fit_steps > 0:
-                self.init_fit = self.dmtet.fit_to_mesh_(self.template, steps=cfg.init_fit_steps, cut=self._cut)
+                self.dmtet.fit_to_mesh_(self.template, steps=cfg.init_fit_steps, cut=self._cut)
         else:
             self.dmtet = None
             self.openings = None

@@ -39,9 +39,6 @@ class Openings:
     def __len__(self) -> int:
         return int(self.centres.shape[0])
 
-    def to(self, device) -> "Openings":
-        return Openings(self.centres.to(device), self.normals.to(device), self.radii.to(device))
-
 
 def _boundary_loops(faces: np.ndarray) -> list[list[int]]:
     """Vertex loops of the boundary edges (edges of exactly one face), each in walking order."""
@@ -104,10 +101,11 @@ def cut_openings(mesh: SurfaceMesh, openings: Openings, inset: float) -> Surface
     f = mesh.faces.long()
     with torch.no_grad():
         cen = mesh.verts.detach()[f].mean(1)  # [F, 3]
-        d = cen[:, None, :] - openings.centres[None].to(cen)  # [F, K, 3]
-        h = (d * openings.normals[None].to(cen)).sum(-1)  # [F, K] height over each hole's plane
-        r = (d - h[..., None] * openings.normals[None].to(cen)).norm(dim=-1)
-        cut = ((h > -inset) & (r < 1.25 * openings.radii[None].to(cen))).any(1)
+        c, n, rad = (x.to(cen) for x in (openings.centres, openings.normals, openings.radii))
+        d = cen[:, None, :] - c[None]  # [F, K, 3]
+        h = (d * n[None]).sum(-1)  # [F, K] height over each hole's plane
+        r = (d - h[..., None] * n[None]).norm(dim=-1)
+        cut = ((h > -inset) & (r < 1.25 * rad[None])).any(1)
     if not bool(cut.any()):
         return mesh
     f = f[~cut]
