@@ -1,5 +1,5 @@
 # python -m havefun.guidance.train_prior kind=hand out=results/prior/hand/prior.pt [prior_preset=cpu|gpu|test] [eval=true]
-# Schema: havefun/guidance/train_prior.py TrainPriorAppConfig; the presets themselves are train_prior.preset().
+# Schema: havefun/config/prior.py (TrainPriorAppConfig); the presets themselves are train_prior.preset().
 defaults:
   - train_prior_schema
   - app_hydra                  # the apps' shared hydra: block
