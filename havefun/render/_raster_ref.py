@@ -21,18 +21,20 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["rasterize_ref", "interpolate_ref", "antialias_ref", "edge_topology"]
+__all__ = ["rasterize_ref", "interpolate_ref", "antialias_ref", "edge_partners", "edge_topology"]
 
 _AA_EPS = 0.0625
+_AA_WALK = 32  # as _raster_wp.AA_WALK
 
 
-def edge_topology(tri: torch.Tensor) -> torch.Tensor:
-    """Opposite vertex across each triangle edge: ``opp [F, 3]`` int32 (same device as ``tri``).
+def edge_partners(tri: torch.Tensor) -> torch.Tensor:
+    """The partner half-edge of each triangle edge: ``partner [F, 3]`` int32 (same device as ``tri``).
 
-    ``opp[t, k]`` is the vertex, opposite the edge, of another triangle that shares the edge of
-    ``t`` facing its vertex ``k`` (the edge ``(tri[t, k+1], tri[t, k+2])``, undirected), or -1 when
-    the edge is a boundary edge. For a non-manifold edge (3+ triangles) one of the others is taken.
-    Triangles with a repeated vertex index get -1 everywhere and match nothing.
+    ``partner[t, k] = 3 t' + k'`` names the edge of another triangle ``t'`` that shares the edge of
+    ``t`` facing its vertex ``k`` (the edge ``(tri[t, k+1], tri[t, k+2])``, undirected; ``k'`` is
+    the vertex of ``t'`` facing it), or -1 when the edge is a boundary edge. For a non-manifold edge
+    (3+ triangles) one of the others is taken. Triangles with a repeated vertex index get -1
+    everywhere and match nothing.
     """
     F = tri.shape[0]
     if F == 0:
@@ -54,11 +56,24 @@ def edge_topology(tri: torch.Tensor) -> torch.Tensor:
     pos_in_sorted = torch.arange(n, device=tri.device)
     partner = torch.where(same_next, pos_in_sorted + 1, torch.where(same_prev, pos_in_sorted - 1, -1))
     partner_occ = torch.where(partner >= 0, order[partner.clamp(min=0)], -1)  # flat (t*3+k) index
-    opp_vertex = v.reshape(-1)  # the vertex opposite edge k of t is v[t, k]
-    opp_sorted = torch.where(partner_occ >= 0, opp_vertex[partner_occ.clamp(min=0)], -1)
-    opp = torch.empty(n, dtype=torch.long, device=tri.device)
-    opp[order] = opp_sorted
-    return opp.view(F, 3).to(torch.int32)
+    out = torch.empty(n, dtype=torch.long, device=tri.device)
+    out[order] = partner_occ
+    return out.view(F, 3).to(torch.int32)
+
+
+def opposite_vertices(tri: torch.Tensor, partner: torch.Tensor) -> torch.Tensor:
+    """``opp [F, 3]`` int32: the vertex of each partner half-edge (``tri.flatten()[partner]``), -1 where none."""
+    p = partner.long()
+    return torch.where(p >= 0, tri.reshape(-1).long()[p.clamp(min=0)], -1).to(torch.int32)
+
+
+def edge_topology(tri: torch.Tensor) -> torch.Tensor:
+    """Opposite vertex across each triangle edge: ``opp [F, 3]`` int32 (same device as ``tri``).
+
+    ``opp[t, k]`` is the vertex, opposite the edge, of another triangle that shares the edge of
+    ``t`` facing its vertex ``k`` (:func:`edge_partners`), or -1 when the edge is a boundary edge.
+    """
+    return opposite_vertices(tri, edge_partners(tri))
 
 
 def _to_pixel(p: torch.Tensor, width: int, height: int) -> torch.Tensor:
@@ -196,7 +211,15 @@ def interpolate_ref(attr: torch.Tensor, rast: torch.Tensor, tri: torch.Tensor) -
     return out.index_put((bi, ii, jj), vals)
 
 
-def _aa_pairs(color, rast, pos, tri, opp, d):
+def _crossing(ra: torch.Tensor, rb: torch.Tensor, ds: torch.Tensor) -> torch.Tensor:
+    """``ds * x`` of the crossing of edges (ra, rb) ``[N, 2]`` with the line y = 0, or -1e30."""
+    cross = (ra[:, 1] >= 0) != (rb[:, 1] >= 0)
+    den = torch.where(cross, rb[:, 1] - ra[:, 1], torch.ones_like(ra[:, 1]))
+    xc = ds * (ra[:, 0] * rb[:, 1] - ra[:, 1] * rb[:, 0]) / den
+    return torch.where(cross, xc, torch.full_like(xc, -1.0e30))
+
+
+def _aa_pairs(color, rast, pos, tri, partner, d):
     """Blends of all pairs in direction d (0: right, 1: down): (target flat index, value [N, C])."""
     B, H, W, C = color.shape
     dev = color.device
@@ -222,36 +245,42 @@ def _aa_pairs(color, rast, pos, tri, opp, d):
     ii_out = torch.where(pick1, i0, i1)
     ji_out = torch.where(pick1, j0, j1)
     centre = torch.stack([ji_in.to(pos.dtype) + 0.5, ii_in.to(pos.dtype) + 0.5], -1)
+    ar = torch.arange(t.numel(), device=dev)
+    bcol = bb[:, None]
+    with torch.no_grad():
+        # walk from the front triangle across inner edges that cross between the two centres, to
+        # the silhouette edge (at most _AA_WALK triangles); done: found (ok) or given up
+        k = torch.zeros_like(t)
+        ok = torch.zeros_like(t, dtype=torch.bool)
+        active = torch.ones_like(t, dtype=torch.bool)
+        part = partner.long()
+        for _ in range(_AA_WALK):
+            q = _to_pixel(pos[bcol, tri.long()[t]], W, H) - centre[:, None]
+            area = _orient(q[:, 0], q[:, 1], q[:, 2])
+            r = q.flip(-1) if d == 1 else q
+            xs = torch.stack([_crossing(r[:, (e + 1) % 3], r[:, (e + 2) % 3], ds) for e in range(3)], -1)
+            kk = xs.argmax(-1)  # first maximum, as the Warp kernel's strict '>' scan
+            dcv = xs[ar, kk]
+            inside = (dcv > -_AA_EPS) & (dcv < 1.0 + _AA_EPS)
+            p = part[t, kk]
+            qa, qb = q[ar, (kk + 1) % 3], q[ar, (kk + 2) % 3]
+            o = torch.where(p >= 0, tri.reshape(-1).long()[p.clamp(min=0)], 0)
+            qo = _to_pixel(pos[bb, o], W, H) - centre
+            sil = (p < 0) | ((_orient(qo, qa, qb) >= 0) == (area >= 0))
+            ra, rb = r[ar, (kk + 1) % 3], r[ar, (kk + 2) % 3]
+            steep = (rb[:, 1] - ra[:, 1]).abs() >= (rb[:, 0] - ra[:, 0]).abs()
+            found = active & inside & sil
+            ok = ok | (found & steep)
+            k = torch.where(found, kk, k)
+            active = active & inside & ~sil
+            t = torch.where(active, torch.div(p, 3, rounding_mode="floor").clamp(min=0), t)
+            if not bool(active.any()):
+                break
+    # the crossing of the silhouette edge found, differentiable w.r.t. its two vertices
     vid = tri.long()[t]  # [N, 3]
-    q = _to_pixel(pos[bb[:, None], vid], W, H) - centre[:, None]  # [N, 3, 2], differentiable
-    with torch.no_grad():
-        area = _orient(q[:, 0], q[:, 1], q[:, 2])
-        o = opp.long()[t]  # [N, 3]
-        qo = _to_pixel(pos[bb[:, None], o.clamp(min=0)], W, H) - centre[:, None]
-        sil = []
-        for k in range(3):
-            qa, qb = q[:, (k + 1) % 3], q[:, (k + 2) % 3]
-            same = (_orient(qo[:, k], qa, qb) >= 0) == (area >= 0)
-            sil.append((o[:, k] < 0) | same)
-        sil = torch.stack(sil, -1)
+    q = _to_pixel(pos[bcol, vid], W, H) - centre[:, None]  # [N, 3, 2]
     r = q.flip(-1) if d == 1 else q  # frame where the pair is horizontal
-    xs = []
-    for k in range(3):
-        ra, rb = r[:, (k + 1) % 3], r[:, (k + 2) % 3]
-        cross = (ra[:, 1] >= 0) != (rb[:, 1] >= 0)
-        den = torch.where(cross, rb[:, 1] - ra[:, 1], torch.ones_like(ra[:, 1]))
-        xc = ds * (ra[:, 0] * rb[:, 1] - ra[:, 1] * rb[:, 0]) / den
-        xs.append(torch.where(cross, xc, torch.full_like(xc, -1.0e30)))
-    xs = torch.stack(xs, -1)  # [N, 3]
-    with torch.no_grad():
-        # first maximum, as the Warp kernel's strict '>' scan
-        k = xs.argmax(-1)
-        ar = torch.arange(k.numel(), device=dev)
-        ra, rb = r[ar, (k + 1) % 3], r[ar, (k + 2) % 3]
-        steep = (rb[:, 1] - ra[:, 1]).abs() >= (rb[:, 0] - ra[:, 0]).abs()
-        dcv = xs[ar, k]
-        ok = steep & (dcv > -_AA_EPS) & (dcv < 1.0 + _AA_EPS) & sil[ar, k]
-    dc = xs[ar, k]
+    dc = _crossing(r[ar, (k + 1) % 3], r[ar, (k + 2) % 3], ds)
     alpha = 0.5 - dc.clamp(0.0, 1.0)
     ok = ok & (alpha.detach() != 0)
     alpha, bb = alpha[ok], bb[ok]
@@ -264,16 +293,16 @@ def _aa_pairs(color, rast, pos, tri, opp, d):
 
 
 def antialias_ref(
-    color: torch.Tensor, rast: torch.Tensor, pos_clip: torch.Tensor, tri: torch.Tensor, opp: torch.Tensor | None = None
+    color: torch.Tensor, rast: torch.Tensor, pos_clip: torch.Tensor, tri: torch.Tensor, partner: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """Torch twin of :func:`havefun.render.antialias` (``[B, H, W, C]``)."""
+    """Torch twin of :func:`havefun.render.antialias` (``[B, H, W, C]``); ``partner``: :func:`edge_partners` of ``tri``."""
     B, H, W, C = color.shape
-    if opp is None:
-        opp = edge_topology(tri)
+    if partner is None:
+        partner = edge_partners(tri)
     out = color.reshape(B * H * W, C)
     if tri.shape[0] > 0:
         for d in (0, 1):
-            res = _aa_pairs(color, rast, pos_clip, tri, opp, d)
+            res = _aa_pairs(color, rast, pos_clip, tri, partner, d)
             if res is not None:
                 target, vals = res
                 out = out.index_add(0, target, vals.to(out.dtype))

@@ -64,9 +64,15 @@ Antialiasing (Laine et al. 2020, as nvdiffrast's ``antialias``)
 differ it takes the front-most triangle of the two (smaller ``z/w``; a background pixel never
 wins) and, in a frame where the pair is horizontal and the pixel of that triangle (``P_in``) is
 the origin, finds the triangle edge that crosses the line between the two pixel centres on the
-side of the other pixel (``P_out``). If that edge is a silhouette edge (its neighbour triangle
-across the edge -- from ``edge_topology`` -- lies on the same side of the edge as the triangle
-itself, i.e. folds away, or does not exist) and is closer to perpendicular to the pair than to
+side of the other pixel (``P_out``). If that edge is not a silhouette edge but crosses between the
+centres, the search *walks* on: to the neighbour triangle across the edge (from the half-edge
+pairing, ``edge_partners``), and its exit edge along the same line, up to ``_AA_WALK`` triangles.
+nvdiffrast stops at the first triangle, which is right when triangles are larger than pixels;
+on a finely tessellated surface (a marching-tets mesh: several triangles per pixel at the
+outline) the pixel centre's own triangle is often not the one on the outline, and that pair got
+no blend and no silhouette gradient at all. An edge is a silhouette edge when its neighbour
+triangle across the edge lies on the same side of the edge as the triangle itself (it folds
+away) or there is none. If it is closer to perpendicular to the pair than to
 parallel (so each edge is treated in one direction only), its crossing at distance ``dc`` from
 ``P_in`` (in pixels) defines ``alpha = 0.5 - clamp(dc, 0, 1)``: for ``alpha > 0`` the edge cuts
 ``P_in``'s half and ``P_in`` moves towards ``P_out``'s colour, otherwise ``P_out`` is covered by the
@@ -113,6 +119,8 @@ TILE_H = 8
 _TILE_W = wp.constant(TILE_W)
 _TILE_H = wp.constant(TILE_H)
 _AA_EPS = wp.constant(0.0625)  # accept edge crossings up to 1/16 pixel outside the pair
+AA_WALK = 32  # triangles an antialiasing pair's search may cross to reach the silhouette edge
+_AA_WALK = wp.constant(AA_WALK)
 _KEY_EMPTY = 2**63 - 1  # depth-buffer key of an empty pixel
 
 
@@ -543,13 +551,15 @@ def _interpolate_bwd_kernel(
 # ------------------------------------------------------------------------------------ antialias
 @wp.func
 def _silhouette(
-    pos: wp.array2d(dtype=wp.vec4), b: int, o: int, qa: wp.vec2, qb: wp.vec2, area: float,
+    pos: wp.array2d(dtype=wp.vec4), tri: wp.array(dtype=wp.vec3i), b: int, p: int, qa: wp.vec2, qb: wp.vec2, area: float,
     half_w: float, half_h: float, cx: float, cy: float,
 ) -> bool:
-    """Edge (qa, qb) of a triangle of signed area ``area`` is a silhouette edge when the opposite
-    vertex ``o`` of its neighbour lies on the triangle's side of the edge (or there is none)."""
-    if o < 0:
+    """Edge (qa, qb) of a triangle of signed area ``area`` is a silhouette edge when the vertex of
+    its partner half-edge ``p`` (= 3 t' + k': vertex k' of triangle t', opposite the shared edge)
+    lies on the triangle's side of the edge, or there is no partner (``p < 0``)."""
+    if p < 0:
         return True
+    o = tri[p // 3][p % 3]
     qo = _to_pixel(pos[b, o], half_w, half_h) - wp.vec2(cx, cy)
     return (_orient(qo, qa, qb) >= 0.0) == (area >= 0.0)
 
@@ -573,7 +583,7 @@ def _swap_xy(q: wp.vec2, d: int) -> wp.vec2:
 def _aa_analyse_pair(
     pos: wp.array2d(dtype=wp.vec4),
     tri: wp.array(dtype=wp.vec3i),
-    opp: wp.array(dtype=wp.vec3i),
+    partner: wp.array(dtype=wp.vec3i),
     rast: wp.array3d(dtype=wp.vec4),
     b: int,
     i0: int,
@@ -581,7 +591,9 @@ def _aa_analyse_pair(
     d: int,
 ):
     """Analyse the pair (i0, j0) -- right (d = 0) or down (d = 1) neighbour. Returns (alpha, info)
-    with info = tri * 8 + edge * 2 + (1 if the front triangle is the neighbour's); alpha 0: none."""
+    with info = tri * 8 + edge * 2 + (1 if the front triangle is the neighbour's); alpha 0: none.
+    ``tri`` in info is the triangle of the silhouette edge, reached by walking from the front
+    triangle across non-silhouette edges that cross between the two centres."""
     i1 = i0 + d
     j1 = j0 + 1 - d
     r0 = rast[b, i0, j0]
@@ -606,45 +618,51 @@ def _aa_analyse_pair(
         cx = float(j0 + in1 * (1 - d)) + 0.5
         cy = float(i0 + in1 * d) + 0.5
         c = wp.vec2(cx, cy)
-        idx = tri[t]
-        q0 = _to_pixel(pos[b, idx[0]], half_w, half_h) - c
-        q1 = _to_pixel(pos[b, idx[1]], half_w, half_h) - c
-        q2 = _to_pixel(pos[b, idx[2]], half_w, half_h) - c
-        area = _orient(q0, q1, q2)
-        op = opp[t]
-        # the crossing towards the other pixel, in the frame where the pair is horizontal
-        r0q = _swap_xy(q0, d)
-        r1q = _swap_xy(q1, d)
-        r2q = _swap_xy(q2, d)
-        x0 = _crossing(r1q, r2q, ds)
-        x1 = _crossing(r2q, r0q, ds)
-        x2 = _crossing(r0q, r1q, ds)
-        k = int(0)
-        dc = x0
-        qa = r1q
-        qb = r2q
-        if x1 > dc:
-            k = 1
-            dc = x1
-            qa = r2q
-            qb = r0q
-        if x2 > dc:
-            k = 2
-            dc = x2
-            qa = r0q
-            qb = r1q
-        steep = wp.abs(qb[1] - qa[1]) >= wp.abs(qb[0] - qa[0])
-        if dc > -_AA_EPS and dc < 1.0 + _AA_EPS and steep:
+        for _step in range(_AA_WALK):
+            idx = tri[t]
+            q0 = _to_pixel(pos[b, idx[0]], half_w, half_h) - c
+            q1 = _to_pixel(pos[b, idx[1]], half_w, half_h) - c
+            q2 = _to_pixel(pos[b, idx[2]], half_w, half_h) - c
+            area = _orient(q0, q1, q2)
+            pt = partner[t]
+            # the crossing towards the other pixel, in the frame where the pair is horizontal
+            r0q = _swap_xy(q0, d)
+            r1q = _swap_xy(q1, d)
+            r2q = _swap_xy(q2, d)
+            x0 = _crossing(r1q, r2q, ds)
+            x1 = _crossing(r2q, r0q, ds)
+            x2 = _crossing(r0q, r1q, ds)
+            k = int(0)
+            dc = x0
+            qa = r1q
+            qb = r2q
+            if x1 > dc:
+                k = 1
+                dc = x1
+                qa = r2q
+                qb = r0q
+            if x2 > dc:
+                k = 2
+                dc = x2
+                qa = r0q
+                qb = r1q
+            if dc <= -_AA_EPS or dc >= 1.0 + _AA_EPS:
+                break  # the triangle reaches past the other centre: no silhouette between them
+            p = pt[k]
             sil = bool(False)
             if k == 0:
-                sil = _silhouette(pos, b, op[0], q1, q2, area, half_w, half_h, cx, cy)
+                sil = _silhouette(pos, tri, b, p, q1, q2, area, half_w, half_h, cx, cy)
             elif k == 1:
-                sil = _silhouette(pos, b, op[1], q2, q0, area, half_w, half_h, cx, cy)
+                sil = _silhouette(pos, tri, b, p, q2, q0, area, half_w, half_h, cx, cy)
             else:
-                sil = _silhouette(pos, b, op[2], q0, q1, area, half_w, half_h, cx, cy)
+                sil = _silhouette(pos, tri, b, p, q0, q1, area, half_w, half_h, cx, cy)
             if sil:
-                alpha = 0.5 - wp.clamp(dc, 0.0, 1.0)
-                info = t * 8 + k * 2 + in1
+                steep = wp.abs(qb[1] - qa[1]) >= wp.abs(qb[0] - qa[0])
+                if steep:
+                    alpha = 0.5 - wp.clamp(dc, 0.0, 1.0)
+                    info = t * 8 + k * 2 + in1
+                break
+            t = p // 3  # an inner edge between the centres: on to the triangle across it
     return alpha, info
 
 
@@ -652,7 +670,7 @@ def _aa_analyse_pair(
 def _aa_analyse_kernel(
     pos: wp.array2d(dtype=wp.vec4),
     tri: wp.array(dtype=wp.vec3i),
-    opp: wp.array(dtype=wp.vec3i),
+    partner: wp.array(dtype=wp.vec3i),
     rast: wp.array3d(dtype=wp.vec4),
     aa_alpha: wp.array4d(dtype=float),
     aa_info: wp.array4d(dtype=wp.int32),
@@ -663,9 +681,9 @@ def _aa_analyse_kernel(
     alpha_d = float(0.0)
     info_d = int(0)
     if j < rast.shape[2] - 1:
-        alpha_r, info_r = _aa_analyse_pair(pos, tri, opp, rast, b, i, j, 0)
+        alpha_r, info_r = _aa_analyse_pair(pos, tri, partner, rast, b, i, j, 0)
     if i < rast.shape[1] - 1:
-        alpha_d, info_d = _aa_analyse_pair(pos, tri, opp, rast, b, i, j, 1)
+        alpha_d, info_d = _aa_analyse_pair(pos, tri, partner, rast, b, i, j, 1)
     aa_alpha[b, i, j, 0] = alpha_r
     aa_info[b, i, j, 0] = info_r
     aa_alpha[b, i, j, 1] = alpha_d
@@ -965,7 +983,7 @@ def interpolate_bwd(
 
 
 def antialias_fwd(
-    color: torch.Tensor, rast: torch.Tensor, pos: torch.Tensor, tri: torch.Tensor, opp: torch.Tensor
+    color: torch.Tensor, rast: torch.Tensor, pos: torch.Tensor, tri: torch.Tensor, partner: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(``out [B, H, W, C]``, per-pair ``alpha [B, H, W, 2]``, ``info [B, H, W, 2]``)."""
     B, H, W, C = color.shape
@@ -980,7 +998,7 @@ def antialias_fwd(
     launch(
         _aa_analyse_kernel,
         (B, H, W),
-        [pos_wp, tri_wp, arr(opp, dtype=wp.vec3i), arr(rast, dtype=wp.vec4), alpha_wp, info_wp],
+        [pos_wp, tri_wp, arr(partner, dtype=wp.vec3i), arr(rast, dtype=wp.vec4), alpha_wp, info_wp],
         dev,
         stream,
     )
@@ -1097,18 +1115,29 @@ def _opposite_kernel(tri: wp.array(dtype=wp.int32), partner: wp.array(dtype=wp.i
         opp[h] = -1
 
 
-def edge_topology_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
-    """``opp [F, 3]`` int32 of ``tri [F, 3]`` int32 (contiguous, on the CPU, indices in
+def edge_partners_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
+    """``partner [F, 3]`` int32 of ``tri [F, 3]`` int32 (contiguous, on the CPU, indices in
     ``[0, n_verts)``): the same result as the torch twin, by a counting sort instead of a sort."""
+    F = tri.shape[0]
+    partner = torch.empty((F, 3), dtype=torch.int32)
+    if F == 0:
+        return partner
+    n = 3 * F
+    scratch = torch.empty(n_verts + 1 + 3 * n, dtype=torch.int32)
+    start, lo, hi, bucket = scratch.split([n_verts + 1, n, n, n])
+    tri_wp = arr(tri, dtype=wp.vec3i)
+    launch(_half_edges_kernel, F, [tri_wp, arr(lo), arr(hi)], "cpu")
+    launch(_pair_half_edges_kernel, 1, [arr(lo), arr(hi), int(n_verts), arr(start), arr(bucket), arr(partner.view(-1))], "cpu")
+    return partner
+
+
+def edge_topology_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
+    """``opp [F, 3]`` int32 of ``tri [F, 3]`` int32 (as :func:`edge_partners_cpu`): the vertex of
+    each partner half-edge, -1 where there is none."""
     F = tri.shape[0]
     opp = torch.empty((F, 3), dtype=torch.int32)
     if F == 0:
         return opp
-    n = 3 * F
-    scratch = torch.empty(n_verts + 1 + 4 * n, dtype=torch.int32)
-    start, lo, hi, bucket, partner = scratch.split([n_verts + 1, n, n, n, n])
-    tri_wp = arr(tri, dtype=wp.vec3i)
-    launch(_half_edges_kernel, F, [tri_wp, arr(lo), arr(hi)], "cpu")
-    launch(_pair_half_edges_kernel, 1, [arr(lo), arr(hi), int(n_verts), arr(start), arr(bucket), arr(partner)], "cpu")
-    launch(_opposite_kernel, n, [arr(tri.view(-1)), arr(partner), arr(opp.view(-1))], "cpu")
+    partner = edge_partners_cpu(tri, n_verts)
+    launch(_opposite_kernel, 3 * F, [arr(tri.view(-1)), arr(partner.view(-1)), arr(opp.view(-1))], "cpu")
     return opp

@@ -32,7 +32,7 @@ import torch
 from havefun._tensor_cache import TensorCache
 from havefun.render import _raster_ref as _ref
 
-__all__ = ["rasterize", "interpolate", "antialias", "edge_topology"]
+__all__ = ["rasterize", "interpolate", "antialias", "edge_partners", "edge_topology"]
 
 _MAX_FACES = 1 << 24  # triangle ids + 1 must be exact in float32
 _BACKENDS = ("warp", "torch")
@@ -54,27 +54,37 @@ def _index_range(tri: torch.Tensor) -> tuple[int, int]:
 
 
 _tri_range = TensorCache(_index_range)
-def _edge_topology(tri: torch.Tensor) -> torch.Tensor:
+def _edge_partners(tri: torch.Tensor) -> torch.Tensor:
     tri = tri.detach()
     if tri.device.type == "cpu" and tri.dtype == torch.int32 and tri.ndim == 2 and tri.shape[1] == 3 and tri.shape[0] > 0:
         lo, hi = _tri_range(tri)
         if lo >= 0:
             # a counting sort in Warp kernels (one thread): the same result, ~4x faster than the sort
-            return _wp().edge_topology_cpu(tri.contiguous(), hi + 1)
-    return _ref.edge_topology(tri)
+            return _wp().edge_partners_cpu(tri.contiguous(), hi + 1)
+    return _ref.edge_partners(tri)
 
 
-_topology = TensorCache(_edge_topology)
+_partners = TensorCache(_edge_partners)
+
+
+def edge_partners(tri: torch.Tensor) -> torch.Tensor:
+    """The partner half-edge of each edge of each triangle, ``[F, 3]`` int32, -1 on boundary edges.
+
+    ``partner[t, k] = 3 t' + k'``: triangle ``t'`` shares the edge of triangle ``t`` that faces
+    its vertex ``k``, and ``k'`` is its own vertex facing that edge. ``antialias`` walks across
+    them. Cached per ``tri`` tensor (object and version), so calling ``antialias`` every iteration
+    with the same faces builds it once.
+    """
+    return _partners(tri)
 
 
 def edge_topology(tri: torch.Tensor) -> torch.Tensor:
     """Opposite vertex across each edge of each triangle, ``[F, 3]`` int32, -1 on boundary edges.
 
-    ``opp[t, k]`` belongs to the edge of triangle ``t`` that faces its vertex ``k``. Cached per
-    ``tri`` tensor (object and version), so calling ``antialias`` every iteration with the same
-    faces builds it once.
+    ``opp[t, k]`` belongs to the edge of triangle ``t`` that faces its vertex ``k``: the vertex of
+    its partner half-edge (:func:`edge_partners`, whose cache it shares).
     """
-    return _topology(tri)
+    return _ref.opposite_vertices(tri, edge_partners(tri))
 
 
 # ----------------------------------------------------------------------------------- validation
@@ -196,9 +206,9 @@ class _InterpolateFn(torch.autograd.Function):
 
 class _AntialiasFn(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, color, rast, pos, tri, opp):
+    def forward(ctx, color, rast, pos, tri, partner):
         color, rast, pos, tri = color.contiguous(), rast.contiguous(), pos.contiguous(), tri.contiguous()
-        out, aa_alpha, aa_info = _wp().antialias_fwd(color, rast, pos, tri, opp)
+        out, aa_alpha, aa_info = _wp().antialias_fwd(color, rast, pos, tri, partner)
         ctx.save_for_backward(color, pos, tri, aa_alpha, aa_info)
         return out
 
@@ -288,8 +298,11 @@ def antialias(
     """Analytic antialiasing of silhouette edges (Laine et al. 2020; nvdiffrast's ``antialias``).
 
     Wherever two horizontally or vertically adjacent pixels see different triangles (or one sees
-    the background), the silhouette edge of the front triangle crossing between the pixel centres
-    blends the two colours by its coverage. This is what makes the image (e.g. a mask) depend
+    the background), the silhouette edge crossing between the pixel centres blends the two
+    colours by its coverage. The edge is searched from the front triangle across the inner edges
+    between the centres (up to 32 triangles), so a finely tessellated surface (several triangles
+    per pixel, as marching tets gives) is antialiased along its whole outline; nvdiffrast looks
+    at the front triangle's own edges only. This is what makes the image (e.g. a mask) depend
     continuously on the vertex positions, hence silhouette gradients.
 
     Args:
@@ -320,11 +333,11 @@ def antialias(
             f"{fn}(): rast has resolution {tuple(rast.shape[1:3])} but color has {tuple(color.shape[1:3])}"
         )
     _check_tri(fn, tri, color.device, pos_clip.shape[1])
-    opp = edge_topology(tri)
+    partner = edge_partners(tri)
     if backend == "torch":
-        return _ref.antialias_ref(color, rast, pos_clip, tri, opp)
+        return _ref.antialias_ref(color, rast, pos_clip, tri, partner)
     color32 = color.float()
     B, H, W, C = color.shape
     if B == 0 or C == 0 or tri.shape[0] == 0 or pos_clip.shape[1] == 0:
         return color32 + 0.0 * pos_clip.float().sum()
-    return _AntialiasFn.apply(color32, rast.float(), pos_clip.float(), tri, opp)
+    return _AntialiasFn.apply(color32, rast.float(), pos_clip.float(), tri, partner)

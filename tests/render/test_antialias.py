@@ -9,7 +9,7 @@ import math
 import pytest
 import torch
 
-from havefun.render.rasterize import antialias, edge_topology, interpolate, rasterize
+from havefun.render.rasterize import antialias, edge_partners, edge_topology, interpolate, rasterize
 
 from .scenes import clip_from_pixels, random_scene
 
@@ -32,6 +32,20 @@ def octahedron_scene(B=2, seed=0):
 
 def mask_of(rast):
     return (rast[..., 3:4] > 0).float()
+
+
+def sphere_scene(subdivisions, B=1):
+    """An icosphere of radius ~16 px in a 32 x 32 view (slightly off centre), ``(pos, tri, centre_ndc)``:
+    at 2+ subdivisions its triangles at the outline are smaller than a pixel (a marching-tets mesh's
+    case), at 5 a few tenths of a pixel."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=subdivisions)
+    f = 1.0 / math.tan(math.radians(10.0))
+    centre = torch.tensor([0.07, -0.03, 3.0])
+    v = torch.tensor(m.vertices, dtype=torch.float32) * 0.3 + centre
+    pos = torch.stack([v[:, 0] * f, v[:, 1] * f, v[:, 2] * 0.5 - 1.0, v[:, 2]], -1)[None].expand(B, -1, -1).contiguous()
+    return pos, torch.tensor(m.faces, dtype=torch.int32), centre[:2] * f
 
 
 # ------------------------------------------------------------------------------------- topology
@@ -65,37 +79,62 @@ class TestTopology:
         """The CPU path (a counting sort and a sequential pairing in Warp kernels) gives exactly the
         torch twin's pairing: random small meshes full of non-manifold edges, degenerate triangles
         and boundaries, and a large closed one."""
+        from havefun.render._raster_ref import edge_partners as ref_partners
         from havefun.render._raster_ref import edge_topology as ref
-        from havefun.render._raster_wp import edge_topology_cpu
+        from havefun.render._raster_wp import edge_partners_cpu, edge_topology_cpu
 
         g = torch.Generator().manual_seed(0)
         for _ in range(200):
             V = int(torch.randint(3, 12, (1,), generator=g))
             tri = torch.randint(0, V, (int(torch.randint(1, 30, (1,), generator=g)), 3), generator=g, dtype=torch.int32)
             assert torch.equal(edge_topology_cpu(tri, V), ref(tri))
+            assert torch.equal(edge_partners_cpu(tri, V), ref_partners(tri))
             assert torch.equal(edge_topology(tri.clone()), ref(tri))
         _, tri = octahedron_scene(1)
         assert torch.equal(edge_topology_cpu(tri.contiguous(), int(tri.max()) + 1), ref(tri))
 
+    def test_partners_name_the_shared_edge(self):
+        """partner[t, k] = 3 t' + k': triangle t' has the same (undirected) edge facing its vertex k',
+        and the partner of the partner is the half-edge itself on a manifold mesh."""
+        _, tri = octahedron_scene(1)
+        for backend_tri in (tri, tri.long().to(torch.int32).clone()):
+            part = edge_partners(backend_tri)
+            assert part.dtype == torch.int32 and bool((part >= 0).all())
+            flat = part.view(-1).long()
+            assert torch.equal(flat[flat], torch.arange(24))  # an involution on a closed manifold
+            for t in range(8):
+                for k in range(3):
+                    p = int(part[t, k])
+                    t2, k2 = divmod(p, 3)
+                    assert t2 != t
+                    e1 = {int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])}
+                    e2 = {int(tri[t2, (k2 + 1) % 3]), int(tri[t2, (k2 + 2) % 3])}
+                    assert e1 == e2
+        assert edge_partners(torch.tensor([[0, 1, 2], [0, 2, 3]], dtype=torch.int32)).tolist() == [[-1, 5, -1], [-1, -1, 1]]
+
     def test_cached_per_tensor_and_version(self):
         tri = torch.tensor([[0, 1, 2], [0, 2, 3]], dtype=torch.int32)
-        a = edge_topology(tri)
-        assert edge_topology(tri) is a
+        a = edge_partners(tri)
+        assert edge_partners(tri) is a
         tri[1] = torch.tensor([2, 1, 3], dtype=torch.int32)  # in-place edit: recomputed
         b = edge_topology(tri)
-        assert b is not a and b.tolist() == [[3, -1, -1], [-1, -1, 0]]
+        assert edge_partners(tri) is not a and b.tolist() == [[3, -1, -1], [-1, -1, 0]]
         assert edge_topology(tri.clone()).tolist() == b.tolist()
 
 
 # ---------------------------------------------------------------------------- warp vs reference
 @pytest.mark.parametrize("device", DEVICES)
 class TestAgainstReference:
-    @pytest.mark.parametrize("scene", ["random", "octahedron"])
+    @pytest.mark.parametrize("scene", ["random", "octahedron", "fine_sphere"])
     def test_forward_and_gradients(self, device, scene):
         if scene == "random":
             pos, tri, g = random_scene(seed=1)
-        else:
+        elif scene == "octahedron":
             (pos, tri), g = octahedron_scene(seed=2), torch.Generator().manual_seed(3)
+        else:  # walks across several triangles to the outline
+            pos, tri, _ = sphere_scene(4, B=2)
+            pos = pos + torch.tensor([[0.0], [0.05]])[..., None] * torch.tensor([1.0, 0.6, 0.0, 0.0])
+            g = torch.Generator().manual_seed(6)
         pos, tri = pos.to(device), tri.to(device)
         H, W = 24, 32
         rast = rasterize(pos, tri, (H, W))
@@ -132,6 +171,53 @@ class TestAgainstReference:
         out = antialias(color.double(), rast, pos.double(), tri)
         assert out.dtype == torch.float32
         assert torch.equal(out, antialias(color, rast, pos, tri))
+
+
+# --------------------------------------------------------------------- finely tessellated meshes
+@pytest.mark.parametrize("backend", ["warp", "torch"])
+@pytest.mark.parametrize("device", DEVICES)
+class TestFineMeshes:
+    """Triangles smaller than a pixel at the outline: the silhouette edge crossing between two pixel
+    centres is then seldom an edge of the centre's own triangle. The search walks across the
+    triangles between (up to AA_WALK), so coverage and silhouette gradient stay those of the shape,
+    whatever the tessellation (a front-triangle-only search, as nvdiffrast's, gave a sphere of 1,280
+    triangles 1 % of its true silhouette gradient, and one of 5,120 none)."""
+
+    @pytest.mark.parametrize("subdivisions", [1, 3, 5])
+    def test_coverage_and_area_gradient(self, device, backend, subdivisions):
+        pos, tri, c = sphere_scene(subdivisions)
+        pos, tri = pos.to(device), tri.to(device)
+        H = W = 32
+        rast = rasterize(pos, tri, (H, W))
+        S = 16
+        fine = rasterize(pos, tri, (H * S, W * S))
+        truth = torch.nn.functional.avg_pool2d(mask_of(fine)[..., 0][:, None], S)[:, 0]  # coverage, 16x16 samples
+        p = pos.clone().requires_grad_(True)
+        out = antialias(mask_of(rast), rast, p, tri, backend=backend)
+        (g,) = torch.autograd.grad(out.sum(), p)
+        # coverage: the binary mask misses ~12 px of the 261; the blended one within 2.5
+        assert float((out.detach()[..., 0] - truth).abs().sum()) < 2.5
+        assert float((mask_of(rast)[..., 0] - truth).abs().sum()) > 8.0
+        # d(mask sum)/d(scale) about the centre = 2 x the projected area (in pixels)
+        dirn = torch.zeros_like(pos)
+        dirn[0, :, :2] = pos[0, :, :2] - c.to(device) * pos[0, :, 3:4]
+        assert float((g * dirn).sum()) == pytest.approx(2.0 * float(truth.sum()), rel=0.04)
+
+    def test_finite_differences_of_the_scale(self, device, backend):
+        pos, tri, c = sphere_scene(3)
+        pos, tri = pos.to(device), tri.to(device)
+        dirn = torch.zeros_like(pos)
+        dirn[0, :, :2] = pos[0, :, :2] - c.to(device) * pos[0, :, 3:4]
+
+        def loss(p):
+            rast = rasterize(p.detach(), tri, (32, 32))
+            return antialias(mask_of(rast), rast, p, tri, backend=backend).sum()
+
+        p = pos.clone().requires_grad_(True)
+        (g,) = torch.autograd.grad(loss(p), p)
+        h = 0.004  # 0.4 % of the size: ~0.06 px at the outline
+        fd = (float(loss(pos + h * dirn)) - float(loss(pos - h * dirn))) / (2 * h)
+        assert float((g * dirn).sum()) == pytest.approx(fd, rel=0.05)
 
 
 # ------------------------------------------------------------------------------ silhouettes
@@ -282,3 +368,9 @@ class TestValidation:
             antialias(self.color, self.rast, pos, self.tri)
         with pytest.raises(ValueError, match="color is on meta but pos_clip is on cpu"):
             antialias(self.color.to("meta"), self.rast, self.pos, self.tri)
+
+
+def test_walk_bound_is_the_same_in_both_twins():
+    from havefun.render import _raster_ref, _raster_wp
+
+    assert _raster_ref._AA_WALK == _raster_wp.AA_WALK >= 16
