@@ -5,7 +5,7 @@ defaults:
   - reconstruct_schema
   - subject: body              # body | hand: the paper's per-kind losses
   - preset: default            # default (CPU, ~1 min) | paper (GPU, the paper's schedule) | test (seconds)
-  - optional preset_kind: ${preset}_${subject}   # the preset's per-kind part, where it has one (paper)
+  - optional preset_kind: ${preset}_${subject}   # the preset's per-kind part (paper: schedules; default: loss weights)
   - guidance: none             # none | own | zero123
   - app_hydra                  # the apps' shared hydra: block (the run folder is out_dir here)
   - _self_

@@ -1,5 +1,6 @@
 # @package _global_
 # Body (paper Eq. 10): texture + normal + depth + mask, head and hand crops.
+# The CPU default preset changes some weights for this kind (mask 0.5, sdf_residual 10, lap 1): configs/preset_kind/default_body.yaml.
 kind: body
 loss:
   rgb: 1.0

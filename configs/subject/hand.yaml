@@ -1,5 +1,6 @@
 # @package _global_
 # Hand (paper Eq. 11): texture + mask + λ_lap · Laplacian normal loss; no normal/depth supervision.
+# The CPU default preset changes some weights for this kind (mask 0.25): configs/preset_kind/default_hand.yaml.
 kind: hand
 loss:
   rgb: 1.0
