@@ -254,6 +254,7 @@ def _aa_pairs(color, rast, pos, tri, partner, d):
         ok = torch.zeros_like(t, dtype=torch.bool)
         active = torch.ones_like(t, dtype=torch.bool)
         part = partner.long()
+        opp = opposite_vertices(tri, partner).long()
         for _ in range(_AA_WALK):
             q = _to_pixel(pos[bcol, tri.long()[t]], W, H) - centre[:, None]
             area = _orient(q[:, 0], q[:, 1], q[:, 2])
@@ -264,8 +265,7 @@ def _aa_pairs(color, rast, pos, tri, partner, d):
             inside = (dcv > -_AA_EPS) & (dcv < 1.0 + _AA_EPS)
             p = part[t, kk]
             qa, qb = q[ar, (kk + 1) % 3], q[ar, (kk + 2) % 3]
-            o = torch.where(p >= 0, tri.reshape(-1).long()[p.clamp(min=0)], 0)
-            qo = _to_pixel(pos[bb, o], W, H) - centre
+            qo = _to_pixel(pos[bb, opp[t, kk].clamp(min=0)], W, H) - centre
             sil = (p < 0) | ((_orient(qo, qa, qb) >= 0) == (area >= 0))
             ra, rb = r[ar, (kk + 1) % 3], r[ar, (kk + 2) % 3]
             steep = (rb[:, 1] - ra[:, 1]).abs() >= (rb[:, 0] - ra[:, 0]).abs()

@@ -1070,7 +1070,7 @@ def _pair_half_edges_kernel(
     bucket: wp.array(dtype=wp.int32),  # [3F] scratch
     partner: wp.array(dtype=wp.int32),  # [3F] out: the paired half-edge or -1
 ):
-    """The pairing of the stable-sort twin (``_raster_ref.edge_topology``), sequentially (one
+    """The pairing of the stable-sort twin (``_raster_ref.edge_partners``), sequentially (one
     thread, for the CPU): among the half-edges of one undirected edge, in increasing ``h``, each is
     paired with the next one and the last with the one before it, as adjacent entries of the
     stably sorted key list are. The half-edges are bucketed by their smaller end point (a stable
@@ -1105,16 +1105,6 @@ def _pair_half_edges_kernel(
         begin = end
 
 
-@wp.kernel
-def _opposite_kernel(tri: wp.array(dtype=wp.int32), partner: wp.array(dtype=wp.int32), opp: wp.array(dtype=wp.int32)):
-    h = wp.tid()
-    p = partner[h]
-    if p >= 0:
-        opp[h] = tri[p]  # the vertex opposite half-edge p = 3t + k is tri[t, k]
-    else:
-        opp[h] = -1
-
-
 def edge_partners_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
     """``partner [F, 3]`` int32 of ``tri [F, 3]`` int32 (contiguous, on the CPU, indices in
     ``[0, n_verts)``): the same result as the torch twin, by a counting sort instead of a sort."""
@@ -1130,14 +1120,3 @@ def edge_partners_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
     launch(_pair_half_edges_kernel, 1, [arr(lo), arr(hi), int(n_verts), arr(start), arr(bucket), arr(partner.view(-1))], "cpu")
     return partner
 
-
-def edge_topology_cpu(tri: torch.Tensor, n_verts: int) -> torch.Tensor:
-    """``opp [F, 3]`` int32 of ``tri [F, 3]`` int32 (as :func:`edge_partners_cpu`): the vertex of
-    each partner half-edge, -1 where there is none."""
-    F = tri.shape[0]
-    opp = torch.empty((F, 3), dtype=torch.int32)
-    if F == 0:
-        return opp
-    partner = edge_partners_cpu(tri, n_verts)
-    launch(_opposite_kernel, 3 * F, [arr(tri.view(-1)), arr(partner.view(-1)), arr(opp.view(-1))], "cpu")
-    return opp

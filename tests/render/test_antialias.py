@@ -81,17 +81,17 @@ class TestTopology:
         and boundaries, and a large closed one."""
         from havefun.render._raster_ref import edge_partners as ref_partners
         from havefun.render._raster_ref import edge_topology as ref
-        from havefun.render._raster_wp import edge_partners_cpu, edge_topology_cpu
+        from havefun.render._raster_wp import edge_partners_cpu
 
         g = torch.Generator().manual_seed(0)
         for _ in range(200):
             V = int(torch.randint(3, 12, (1,), generator=g))
             tri = torch.randint(0, V, (int(torch.randint(1, 30, (1,), generator=g)), 3), generator=g, dtype=torch.int32)
-            assert torch.equal(edge_topology_cpu(tri, V), ref(tri))
             assert torch.equal(edge_partners_cpu(tri, V), ref_partners(tri))
             assert torch.equal(edge_topology(tri.clone()), ref(tri))
         _, tri = octahedron_scene(1)
-        assert torch.equal(edge_topology_cpu(tri.contiguous(), int(tri.max()) + 1), ref(tri))
+        assert torch.equal(edge_partners_cpu(tri.contiguous(), int(tri.max()) + 1), ref_partners(tri))
+        assert torch.equal(edge_topology(tri.clone()), ref(tri))
 
     def test_partners_name_the_shared_edge(self):
         """partner[t, k] = 3 t' + k': triangle t' has the same (undirected) edge facing its vertex k',
