@@ -26,7 +26,7 @@ from havefun.body import ModelFileError, canonical_to_pose, load_model
 from havefun.body.base import ParametricModel
 from havefun.geometry import DMTet, TemplateMesh, require_nonempty, transfer_skinning
 from havefun.geometry.drivable import DrivableMesh
-from havefun.geometry.openings import cut_openings, template_openings
+from havefun.geometry.openings import cap_openings, cut_openings, template_openings
 from havefun.io import atomic_path
 from havefun.render import Cameras, render_mesh, vertex_normals
 from havefun.texture import TextureField
@@ -62,6 +62,10 @@ class RepresentationConfig:
     # keep the template's own openings (the hand's wrist): the DMTet's faces across them are cut
     # (havefun.geometry.openings; a closed template such as the Anny body has none)
     openings: bool = False
+    # cap the template's openings (havefun.geometry.openings.cap_openings) for the DMTet's signed
+    # distance, its initial fit and skinning: the hand's open wrist starts as a flat lid on its rim
+    # instead of a staircase (val hand: masked PSNR +0.44 dB with the geometry frozen; docs/RESULTS.md)
+    cap: bool = True
     # steps of the initial fit of the DMTet's SDF to the template (DMTet.fit_to_mesh_: the extracted
     # surface starts on the template instead of inside it, by its chords); 0 = the signed distance as is
     init_fit_steps: int = 20
@@ -104,17 +108,31 @@ class Avatar(nn.Module):
         self.register_buffer("template_faces", model.faces.to(torch.int32).contiguous(), persistent=False)
         self.template = TemplateMesh(verts, faces)
         if self.method in ("havefun", "static"):
+            # the surface the DMTet starts from, is fitted to and takes its skinning from:
+            # the template, its openings capped when cfg.cap (havefun.geometry.openings.cap_openings)
+            capped = cap_openings(verts, faces) if cfg.cap else None
+            if capped is not None and capped.loops:
+                sv, sf = capped.verts, capped.faces
+                self.surface = TemplateMesh(sv, sf)
+                self.surface_weights = capped.extend(model.skin_weights)
+                self.surface_expr = capped.extend(model.expr_dirs) if model.num_expr > 0 else None
+            else:
+                sv, sf = verts, model.faces.to(torch.int32)
+                self.surface = self.template
+                self.surface_weights = model.skin_weights
+                self.surface_expr = model.expr_dirs if model.num_expr > 0 else None
             grid = int(cfg.grid) if str(cfg.grid).isdigit() and cfg.grid_shape == "box" else cfg.grid
             # init_geometry=False (from_state): the SDF comes from the checkpoint, not from the template
-            self.dmtet = DMTet.from_mesh(verts, faces, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape,
+            self.dmtet = DMTet.from_mesh(sv, sf, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape,
                                          init_sdf=init_geometry)
             lo, hi = self.dmtet.grid_verts.min(0).values, self.dmtet.grid_verts.max(0).values
             self.openings = template_openings(verts, faces) if cfg.openings else None
             if init_geometry and cfg.init_fit_steps > 0:
-                self.dmtet.fit_to_mesh_(self.template, steps=cfg.init_fit_steps, cut=self._cut)
+                self.dmtet.fit_to_mesh_(self.surface, steps=cfg.init_fit_steps, cut=self._cut)
         else:
             self.dmtet = None
             self.openings = None
+            self.surface = self.template
             ext = verts.max(0).values - verts.min(0).values
             lo, hi = verts.min(0).values - cfg.margin * ext, verts.max(0).values + cfg.margin * ext
         self.texture = TextureField(lo.tolist(), hi.tolist(), **asdict(cfg.texture)).to(model.device)
@@ -140,7 +158,7 @@ class Avatar(nn.Module):
         if self.dmtet is None:
             return DrivableMesh(self.template_verts, self.template_faces, model.skin_weights, expr_dirs)
         mesh = require_nonempty(self._cut(self.dmtet()), where=where)
-        W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.template, model.skin_weights, expr_dirs)
+        W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.surface, self.surface_weights, self.surface_expr)
         verts = mesh.verts if self.offset is None else mesh.verts + self.offset
         return DrivableMesh(verts, mesh.faces, W, E)
 
@@ -263,6 +281,7 @@ class Avatar(nn.Module):
             raise ValueError("Avatar.from_state(): not a HaveFun avatar checkpoint (missing format tag)")
         model = model or load_avatar_model(state, device=device, model_dir=model_dir)
         cfg = dict(state["config"])
+        cfg.setdefault("cap", False)  # an avatar made before model.cap existed took its skinning from the open template
         tex = TextureConfig(**cfg.pop("texture"))
         avatar = Avatar(model, state["shape"].to(device), AvatarConfig(**cfg, texture=tex), init_geometry=False)
         missing, unexpected = avatar.load_state_dict(state["state_dict"], strict=False)

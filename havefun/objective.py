@@ -189,8 +189,10 @@ def sdf_prior_weights(avatar, model, tgt: dict, shape: torch.Tensor, unseen_weig
     rast = rasterize(cams.project(posed).contiguous(), faces, cams.resolution)
     seen = torch.zeros(faces.shape[0] + 1, dtype=torch.bool, device=posed.device)
     seen[rast[..., 3].reshape(-1).round().long()] = True
-    face_idx, _ = closest_faces(avatar.dmtet.grid_verts, avatar.template)
-    seen_v = seen[1:][face_idx.long()]
+    face_idx, _ = closest_faces(avatar.dmtet.grid_verts, avatar.surface)
+    # the surface's faces past the template's own are the caps of its openings (model.cap): unseen
+    seen = torch.cat([seen[1:], seen.new_zeros(max(int(avatar.surface.num_faces) - faces.shape[0], 0))])
+    seen_v = seen[face_idx.long()]
     return torch.where(seen_v, torch.ones_like(avatar.dmtet.sdf_init), torch.full_like(avatar.dmtet.sdf_init, float(unseen_weight)))
 
 

@@ -89,6 +89,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
 
     torch.manual_seed(cfg.optim.seed)
     avatar = Avatar(model, shape, AvatarConfig.of(cfg.model, cfg.method)).to(device)
+    if avatar.dmtet is not None and cfg.optim.lr_deform == 0:
+        avatar.dmtet.deform.requires_grad_(False)  # optim.lr_deform=0: the displacement stays at zero
     perceptual = Perceptual.from_config(cfg.loss)
     groups = optimizer_groups(cfg, avatar)
     pose_refine = _make_pose_refinement(cfg, model, shape, tgt, device)
@@ -256,14 +258,15 @@ def _mesh_stats(avatar, mesh, tgt: dict) -> dict:
 def optimizer_groups(cfg: ReconstructConfig, avatar) -> list[dict]:
     """Adam's parameter groups: the hash table (``optim.lr``), the MLP (``lr_mlp``), the SDF
     (``lr_sdf`` grid cells per step: the rate is ``lr_sdf × cell size`` in world units, so hand and
-    body grids move alike), the displacement (``lr_deform``, pre-tanh) and the canonical offset
-    (``lr_offset`` cells per step) where the avatar has them."""
+    body grids move alike), the displacement (``lr_deform``, pre-tanh; none at 0: it stays at zero) and
+    the canonical offset (``lr_offset`` cells per step) where the avatar has them."""
     groups = [{"params": [avatar.texture.table], "lr": cfg.optim.lr, "name": "table"},
               {"params": list(avatar.texture.mlp.parameters()), "lr": cfg.optim.lr_mlp, "name": "mlp"}]
     if avatar.dmtet is not None:
         h = avatar.dmtet.cell_size
         groups.append({"params": [avatar.dmtet.sdf], "lr": cfg.optim.lr_sdf * h, "name": "sdf"})
-        groups.append({"params": [avatar.dmtet.deform], "lr": cfg.optim.lr_deform, "name": "deform"})
+        if cfg.optim.lr_deform > 0:
+            groups.append({"params": [avatar.dmtet.deform], "lr": cfg.optim.lr_deform, "name": "deform"})
         if avatar.offset is not None:
             groups.append({"params": [avatar.offset], "lr": cfg.optim.lr_offset * h, "name": "offset"})
     return groups

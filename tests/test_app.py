@@ -110,11 +110,11 @@ def test_schemas_are_registered_on_import():
         assert compose("train_prior", overrides=["kind=hand", "out=p.pt"]).steps is None
 
 
-@pytest.mark.parametrize("kind, preset, mask, lap, residual", [
-    ("hand", "default", 0.25, 1.0, 10.0), ("body", "default", 0.5, 1.0, 10.0),  # the CPU default's (preset_kind/default_*)
-    ("hand", "paper", 2.0, 1.0, 10.0), ("body", "paper", 2.0, 0.0, 0.0),        # the paper preset keeps the subject's
+@pytest.mark.parametrize("kind, preset, mask, lap, residual, lr_deform", [
+    ("hand", "default", 0.25, 1.0, 100.0, 0.0), ("body", "default", 0.5, 1.0, 10.0, 0.002),  # the CPU default's (preset_kind/default_*)
+    ("hand", "paper", 2.0, 1.0, 10.0, 0.002), ("body", "paper", 2.0, 0.0, 0.0, 0.002),        # the paper preset keeps the subject's
 ])
-def test_per_kind_loss_weights_of_the_presets(kind, preset, mask, lap, residual):
+def test_per_kind_loss_weights_of_the_presets(kind, preset, mask, lap, residual, lr_deform):
     """The CPU default's loss weights chosen on val live in configs/preset_kind/default_<kind>.yaml and
     reach a composed reconstruction config; the paper preset composes the paper's (configs/subject/)."""
     from hydra import compose, initialize_config_dir
@@ -125,4 +125,4 @@ def test_per_kind_loss_weights_of_the_presets(kind, preset, mask, lap, residual)
     register_configs()
     with initialize_config_dir(version_base="1.3", config_dir=str(CONFIGS)):
         cfg = compose("reconstruct", overrides=["data.subject_dir=S", "out_dir=O", f"subject={kind}", f"preset={preset}"])
-    assert (cfg.loss.mask, cfg.loss.lap, cfg.loss.sdf_residual) == (mask, lap, residual)
+    assert (cfg.loss.mask, cfg.loss.lap, cfg.loss.sdf_residual, cfg.optim.lr_deform) == (mask, lap, residual, lr_deform)

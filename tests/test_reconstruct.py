@@ -80,11 +80,29 @@ def test_sdf_residual_band_and_unseen_prior(hand_subject, tmp_path):
                            "loss.sdf_residual=1.0", "loss.sdf_unseen_weight=10", "optim.lr_sdf=0.5",
                            "model.init_fit_steps=0"))  # the prior is then the template's signed distance itself
     avatar = Avatar.load(run / "avatar.pt")  # a loaded avatar has no sdf_init (Avatar.from_state skips it): recompute it
-    verts, faces = avatar.model.template(avatar.shape)
-    avatar.dmtet.sdf_init.copy_(mesh_sdf(avatar.dmtet.grid_verts, verts.detach(), faces))
+    surface = avatar.surface  # the template, its wrist capped (model.cap)
+    assert surface.num_faces > avatar.template.num_faces
+    avatar.dmtet.sdf_init.copy_(mesh_sdf(avatar.dmtet.grid_verts, surface.verts(), surface.faces()))
     r = avatar.dmtet.sdf_residual_cells().detach()
     assert float(r.abs().max()) <= 0.5 + 1e-4 and float(r.abs().max()) > 0
     assert "sdf_residual" in (run / "losses.csv").read_text().splitlines()[0]
+
+
+def test_lr_deform_zero_keeps_the_displacement_at_zero(hand_subject, tmp_path):
+    """optim.lr_deform=0 (the CPU default's hand): the grid displacement is not trained and stays zero,
+    while the SDF moves; a negative rate is a config error naming the key."""
+    from havefun.avatar import Avatar
+    from havefun.config import validate_reconstruct
+
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=4", "optim.lr_deform=0", "model.init_fit_steps=0"))
+    avatar = Avatar.load(run / "avatar.pt")
+    assert float(avatar.dmtet.deform.detach().abs().max()) == 0.0
+    fresh = Avatar(avatar.model, avatar.shape, type(avatar.cfg)(**{**avatar.cfg.__dict__}))
+    assert float((avatar.dmtet.sdf - fresh.dmtet.sdf).detach().abs().max()) > 0
+    run2 = reconstruct(_cfg(hand_subject, tmp_path / "run2", "optim.iterations=4", "model.init_fit_steps=0"))
+    assert float(Avatar.load(run2 / "avatar.pt").dmtet.deform.detach().abs().max()) > 0
+    with pytest.raises(ValueError, match=r"optim.lr_deform must be >= 0 \(0 = no displacement\), got -0.1"):
+        validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", "optim.lr_deform=-0.1"))
 
 
 def test_losses_decrease(hand_subject, tmp_path):

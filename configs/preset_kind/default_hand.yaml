@@ -1,8 +1,15 @@
 # @package _global_
-# The CPU default's hand (issue 18, round 3, chosen on val: docs/RESULTS.md, "Antialiasing that reaches the outline").
-# Since the rasterizer's antialiasing reaches the outline of the DMTet's sub-pixel triangles (ac508bb), the mask
-# term moves the surface with its full silhouette gradient, and at the paper's weight (2) it fits the estimated
-# masks' boundary error: val masked PSNR 21.75 (mask 2) -> 22.43 dB (0.25), better on 3 of 3 subjects. The paper
-# preset keeps the paper's weights (configs/subject/hand.yaml).
+# The CPU default's hand (issue 18, chosen on val: docs/RESULTS.md, "Antialiasing that reaches the outline" and
+# "The capped wrist, and a hand that keeps its template's shape").
+# Round 3: since the rasterizer's antialiasing reaches the outline of the DMTet's sub-pixel triangles (ac508bb), the
+# mask term moves the surface with its full silhouette gradient, and at the paper's weight (2) it fits the estimated
+# masks' boundary error: val masked PSNR 21.75 (mask 2) -> 22.43 dB (0.25), better on 3 of 3 subjects.
+# Round 4: FS-Anny-Hand's template is nearly its true surface, and every geometry update fitted the photos' noise
+# (the geometry frozen at its initial fit scored best on val). The grid's displacement is not trained (lr_deform 0)
+# and the SDF residual prior is 100 (was 10): val masked PSNR 22.49 -> 23.00 dB with the capped wrist, better on 3 of 3.
+# The paper preset keeps the paper's weights (configs/subject/hand.yaml).
 loss:
   mask: 0.25
+  sdf_residual: 100.0
+optim:
+  lr_deform: 0.0

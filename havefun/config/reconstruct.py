@@ -150,7 +150,7 @@ class OptimConfig:
     # body grids move alike). 0.05 on val: the old world-unit 0.002 was 0.05 cells for the body but
     # 0.44 for the hand, whose surface split into ~70 closed fragments (docs/GEOMETRY.md, RESULTS.md)
     lr_sdf: float = 0.05
-    lr_deform: float = 0.002  # the displacement's (pre-tanh) rate
+    lr_deform: float = 0.002  # the displacement's (pre-tanh) rate; 0 = the displacement stays at zero
     lr_offset: float = 0.5  # model.offset's Adam step, in grid cells per iteration (val: 0.05 too slow, 2 worse)
     # refinement of the training images' estimated poses (havefun.pose_refine): Adam's step for the
     # per-bone rotation corrections (radians) and per-view translation (tenths of the template's
@@ -272,9 +272,11 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"optim.iterations must be >= 1, got {cfg.optim.iterations}")
     if cfg.optim.checkpoint_every < 1:
         problems.append(f"optim.checkpoint_every must be >= 1, got {cfg.optim.checkpoint_every}")
-    for name in ("lr", "lr_mlp", "lr_sdf", "lr_deform", "lr_offset"):
+    for name in ("lr", "lr_mlp", "lr_sdf", "lr_offset"):
         if getattr(cfg.optim, name) <= 0:
             problems.append(f"optim.{name} must be > 0, got {getattr(cfg.optim, name)}")
+    if cfg.optim.lr_deform < 0:
+        problems.append(f"optim.lr_deform must be >= 0 (0 = no displacement), got {cfg.optim.lr_deform}")
     if cfg.loss.rgb_band < 0:
         problems.append(f"loss.rgb_band must be >= 0 (pixels), got {cfg.loss.rgb_band}")
     if cfg.loss.mask_band < 0:

@@ -23,7 +23,7 @@ import torch
 
 from .dmtet import SurfaceMesh
 
-__all__ = ["Openings", "template_openings", "cut_openings"]
+__all__ = ["Openings", "template_openings", "cut_openings", "CappedMesh", "cap_openings"]
 
 
 @dataclass
@@ -120,3 +120,49 @@ def cut_openings(mesh: SurfaceMesh, openings: Openings, inset: float) -> Surface
         edge_idx=None if mesh.edge_idx is None else mesh.edge_idx[keep],
         edge_verts=mesh.edge_verts[keep],
     )
+
+
+@dataclass
+class CappedMesh:
+    """A template with its boundary loops closed by fans (:func:`cap_openings`): ``verts [V + K, 3]``
+    (the template's, then one centre per loop), ``faces [F + C, 3]`` (the template's, then the caps'),
+    and ``loops``, the template vertex ids of each loop (a centre's attributes are its loop's mean)."""
+
+    verts: torch.Tensor
+    faces: torch.Tensor
+    loops: list
+    num_template_verts: int
+    num_template_faces: int
+
+    def extend(self, attr: torch.Tensor) -> torch.Tensor:
+        """Per-vertex ``attr [V, ...]`` of the template extended to the capped mesh (``[V + K, ...]``)."""
+        if not self.loops:
+            return attr
+        idx = [torch.as_tensor(loop, device=attr.device) for loop in self.loops]
+        return torch.cat([attr] + [attr[i].mean(0, keepdim=True) for i in idx], 0)
+
+
+def cap_openings(verts_vx3: torch.Tensor, faces_fx3: torch.Tensor) -> CappedMesh:
+    """The template closed: each boundary loop gets a vertex at its centroid and a fan of triangles to
+    it, oriented like the rest (each boundary edge ``a→b`` of a face is walked ``b→a`` by its cap
+    triangle), so the winding number and the signed distance see a closed surface. A closed template
+    (the Anny body) comes back as it is. The DMTet's signed distance and its anchoring use it: the hand's
+    open wrist then starts as a flat lid on the wrist's rim instead of a surface where the sign of the
+    distance flips between grid vertices (a staircase of half cells)."""
+    if not isinstance(verts_vx3, torch.Tensor) or verts_vx3.ndim != 2 or verts_vx3.shape[1] != 3:
+        raise ValueError(f"cap_openings(): verts must be a float tensor [V, 3], got {getattr(verts_vx3, 'shape', type(verts_vx3))}")
+    f = np.asarray(faces_fx3.detach().cpu() if isinstance(faces_fx3, torch.Tensor) else faces_fx3, dtype=np.int64).reshape(-1, 3)
+    V, F = int(verts_vx3.shape[0]), int(f.shape[0])
+    loops = _boundary_loops(f)
+    faces_t = torch.as_tensor(f, dtype=torch.int32, device=verts_vx3.device)
+    if not loops:
+        return CappedMesh(verts_vx3, faces_t, [], V, F)
+    centres, caps = [], []
+    for k, loop in enumerate(loops):
+        c = V + k
+        centres.append(verts_vx3[torch.as_tensor(loop, device=verts_vx3.device)].mean(0, keepdim=True))
+        # the loop walks the boundary edges in their faces' orientation: a -> b; the cap walks b -> a
+        caps += [(loop[(i + 1) % len(loop)], loop[i], c) for i in range(len(loop))]
+    verts_c = torch.cat([verts_vx3] + centres, 0)
+    faces_c = torch.cat([faces_t, torch.as_tensor(caps, dtype=torch.int32, device=verts_vx3.device)], 0)
+    return CappedMesh(verts_c, faces_c, loops, V, F)

@@ -7,7 +7,7 @@ import torch
 from havefun.geometry import DMTet
 from havefun.geometry._synthetic import capsule_mesh
 from havefun.geometry.meshstats import mesh_topology
-from havefun.geometry.openings import cut_openings, template_openings
+from havefun.geometry.openings import cap_openings, cut_openings, template_openings
 from havefun.metrics import geometry_metrics
 
 
@@ -120,3 +120,91 @@ def test_fit_to_mesh_puts_the_chords_on_the_template():
     torch.testing.assert_close(dm.sdf_init, dm.sdf.detach())  # the fitted SDF is the prior
     assert float(dm.deform.detach().abs().max()) == 0.0
     assert dm.fit_to_mesh_(TemplateMesh(v, f), steps=0) == {}
+
+
+def _edge_uses(faces):
+    """{(a, b): count} of the directed edges of ``faces``."""
+    from collections import Counter
+
+    f = np.asarray(faces, dtype=np.int64)
+    return Counter(map(tuple, np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).tolist()))
+
+
+def test_cap_openings_closes_the_loop_with_outward_triangles():
+    v, f = _open_capsule()
+    c = cap_openings(v, f)
+    assert len(c.loops) == 1 and c.num_template_verts == v.shape[0] and c.num_template_faces == f.shape[0]
+    assert c.verts.shape[0] == v.shape[0] + 1 and c.faces.shape[0] == f.shape[0] + len(c.loops[0])
+    torch.testing.assert_close(c.verts[: v.shape[0]], v)
+    assert torch.equal(c.faces[: f.shape[0]], f.to(c.faces.dtype))
+    # closed and consistently oriented: every directed edge once, its reverse once
+    uses = _edge_uses(c.faces)
+    assert all(n == 1 for n in uses.values()) and all(uses.get((b, a)) == 1 for a, b in uses)
+    t = mesh_topology(c.verts, c.faces)
+    assert t["boundary_edges"] == 0 and t["components"] == 1 and t["genus"] == 0
+    # the cap's triangles face outward (+X, the opening's outward normal) and fill the disc
+    tri = c.verts[c.faces[f.shape[0]:].long()]
+    n = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    assert bool((n[:, 0] > 0).all())
+    assert float(0.5 * n.norm(dim=1).sum()) == pytest.approx(np.pi * 0.15**2, rel=0.05)
+    # positive enclosed volume (outward normals), near the open capsule's: a cylinder of r 0.15 and a half sphere
+    vol = float(torch.linalg.det(c.verts[c.faces.long()]).sum() / 6)
+    assert vol > 0
+    # attributes extend by the loop's mean
+    w = torch.rand(v.shape[0], 4)
+    we = c.extend(w)
+    assert we.shape == (v.shape[0] + 1, 4)
+    torch.testing.assert_close(we[-1], w[torch.as_tensor(c.loops[0])].mean(0))
+    # a closed mesh comes back as it is
+    vc, fc = capsule_mesh(1.0, 0.15)
+    cc = cap_openings(vc.float(), fc)
+    assert cc.loops == [] and cc.verts.shape == vc.shape and torch.equal(cc.faces.long(), fc.long())
+    wc = torch.rand(vc.shape[0], 4)
+    assert cc.extend(wc) is wc
+
+
+def test_capped_sdf_gives_a_flat_lid_on_the_rim():
+    """The open capsule's signed distance by winding number flips sign across the opening between grid
+    vertices far from any face, so marching tets puts the lid anywhere within a cell: a staircase. The
+    capped template's distance is a true one: the lid is flat, in the opening's plane."""
+    v, f = _open_capsule()
+    op = template_openings(v, f)
+    x0 = float(op.centres[0, 0])
+
+    def lid_spread(verts, faces):
+        dm = DMTet.from_mesh(verts, faces, grid=32, shape="box", margin=0.1)
+        m = dm()
+        p = m.verts.detach()
+        lid = (p[:, 1:].norm(dim=1) < 0.1) & (p[:, 0] > x0 - 2 * dm.cell_size)  # the lid's vertices, off the rim
+        return float((p[lid, 0] - x0).abs().max()) / dm.cell_size, int(lid.sum())
+
+    c = cap_openings(v, f)
+    open_spread, n_open = lid_spread(v, f)
+    capped_spread, n_capped = lid_spread(c.verts, c.faces)
+    assert n_open > 10 and n_capped > 10
+    assert capped_spread < 0.05  # within a twentieth of a cell of the plane
+    assert open_spread > 0.2
+
+
+def test_avatar_cap_lids_the_hand_wrist_and_transfers_the_rims_skinning():
+    pytest.importorskip("anny")
+    from havefun.avatar import Avatar, AvatarConfig
+    from havefun.body import load_model
+    from havefun.geometry.skinning import closest_faces
+
+    model = load_model("hand")
+    shape = torch.full((model.num_shape,), 0.5)
+    a = Avatar(model, shape, AvatarConfig(grid="32", cap=True, init_fit_steps=0))
+    assert AvatarConfig().cap is True
+    assert a.surface.num_faces == model.faces.shape[0] + 20  # the wrist's loop of 20 edges, capped
+    m = a.extract()
+    t = mesh_topology(m.verts, m.faces)
+    assert t["boundary_edges"] == 0 and t["components"] == 1
+    # the vertices closest to the cap take the rim's mean skinning, every row sums to 1
+    fi, _ = closest_faces(m.verts.detach(), a.surface)
+    on_cap = fi.long() >= model.faces.shape[0]
+    assert int(on_cap.sum()) > 5
+    torch.testing.assert_close(m.W.sum(1), torch.ones(m.W.shape[0]), atol=1e-4, rtol=0)
+    # the template baseline keeps the open template
+    b = Avatar(model, shape, AvatarConfig(method="template", cap=True))
+    assert b.extract().faces.shape[0] == model.faces.shape[0] and b.surface is b.template
