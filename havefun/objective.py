@@ -6,7 +6,8 @@ depth (1 − Pearson). For the body, 256² renders of the head and hand regions 
 get the same losses, weighted by ``loss.crop_weight``. The regularisers: the Laplacian normal loss
 (``lap``), the SDF regulariser (``sdf_reg``, decaying linearly to 0 over the run), the SDF residual
 prior (``sdf_residual``, weighted by :func:`sdf_prior_weights` where no view sees the template),
-texture smoothness (``tex_smooth``, :func:`texture_smoothness`) and the pose refinement's penalty
+texture smoothness (``tex_smooth``, :func:`texture_smoothness`), colour carried from the observed
+surface where no photo looks (``tex_carry``, :func:`texture_carry`) and the pose refinement's penalty
 (``pose_reg``). :class:`Objective` returns these weighted terms for one step, as the loop of
 :func:`havefun.reconstruct.reconstruct` sums and logs them (``losses.csv``'s columns, in this
 order); the SDS term of Eq. 12 is added there (:mod:`havefun.guidance.driver`).
@@ -25,7 +26,8 @@ from havefun.geometry import closest_faces, laplacian_normal_loss, sdf_reg_loss
 from havefun.io.errors import ReconstructionError
 from havefun.render import Cameras, rasterize
 
-__all__ = ["Objective", "prepare_views", "crop_views", "view_losses", "texture_smoothness", "sdf_prior_weights"]
+__all__ = ["Objective", "prepare_views", "crop_views", "view_losses", "texture_smoothness", "texture_carry", "template_face_views",
+           "carry_targets", "sdf_prior_weights"]
 
 
 def _resize(img: torch.Tensor, size: int, mode: str) -> torch.Tensor:
@@ -158,24 +160,91 @@ def view_losses(out, tgt: dict, lw: LossConfig, perceptual) -> dict[str, torch.T
     return terms
 
 
+def _surface_samples(mesh, n: int, gen: torch.Generator) -> torch.Tensor:
+    """``n`` area-uniform random points ``[n, 3]`` of ``mesh``'s canonical surface (detached)."""
+    v, f = mesh.verts.detach(), mesh.faces.long()
+    tri = v[f]
+    area = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=-1).norm(dim=-1)
+    face = torch.multinomial(area.cpu() + 1e-20, n, replacement=True, generator=gen).to(v.device)
+    uv = torch.rand(n, 2, generator=gen).to(v.device)
+    flip = uv.sum(1, keepdim=True) > 1
+    uv = torch.where(flip, 1 - uv, uv)
+    t = tri[face]
+    return t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+
+
 def texture_smoothness(avatar, mesh, lw: LossConfig, gen: torch.Generator) -> torch.Tensor:
     """Mean ``|C(p) - C(p + δ)|`` over ``lw.tex_smooth_points`` area-uniform random points ``p`` of the
     canonical surface, ``δ ~ N(0, σ²)`` with ``σ = lw.tex_smooth_radius`` grid cells (the template's box
     / 48 for ``method=template``). Gradients reach the texture field only (points detached)."""
     with torch.no_grad():
-        v, f = mesh.verts.detach(), mesh.faces.long()
-        tri = v[f]
-        area = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], dim=-1).norm(dim=-1)
         n = int(lw.tex_smooth_points)
-        face = torch.multinomial(area.cpu() + 1e-20, n, replacement=True, generator=gen).to(v.device)
-        uv = torch.rand(n, 2, generator=gen).to(v.device)
-        flip = uv.sum(1, keepdim=True) > 1
-        uv = torch.where(flip, 1 - uv, uv)
-        t = tri[face]
-        p = t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+        p = _surface_samples(mesh, n, gen)
+        v = mesh.verts.detach()
         cell = avatar.dmtet.cell_size if avatar.dmtet is not None else float((v.max(0).values - v.min(0).values).max()) / 48
         q = p + torch.randn(n, 3, generator=gen).to(v.device) * (lw.tex_smooth_radius * cell)
     return (avatar.texture(p) - avatar.texture(q)).abs().mean()
+
+
+@torch.no_grad()
+def template_face_views(model, tgt: dict, shape: torch.Tensor) -> torch.Tensor:
+    """float ``[F]``: per template triangle, the largest cosine between its posed normal and the direction
+    to the camera over the training views in which it is front-most at some pixel (the posed template
+    rasterised in each view's camera, at 512² at least); 0 where no view sees it."""
+    cams = tgt["cameras"]
+    if cams.width == cams.height and cams.width < 512:  # at a low training resolution small triangles fall between pixels
+        cams = cams.resize(512, 512)
+    posed = model(tgt["pose"], shape=shape, expression=tgt["expression"] if model.num_expr else None, transl=tgt["transl"]).vertices
+    faces = model.faces.to(device=posed.device, dtype=torch.int32).contiguous()
+    rast = rasterize(cams.project(posed).contiguous(), faces, cams.resolution)
+    tri = posed[:, faces.long()]  # [B, F, 3, 3]
+    normal = F.normalize(torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1), dim=-1)
+    to_cam = F.normalize(cams.centers.to(posed)[:, None] - tri.mean(2), dim=-1)
+    cos = (normal * to_cam).sum(-1).clamp(min=0.0)  # [B, F]
+    best = torch.zeros(faces.shape[0], device=posed.device)
+    for b in range(posed.shape[0]):
+        seen = torch.zeros(faces.shape[0] + 1, dtype=torch.bool, device=posed.device)
+        seen[rast[b, ..., 3].reshape(-1).round().long()] = True
+        best = torch.maximum(best, torch.where(seen[1:], cos[b], torch.zeros_like(cos[b])))
+    return best
+
+
+@torch.no_grad()
+def carry_targets(avatar, face_cos: torch.Tensor, min_cos: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(unseen [Fs] bool, target [Fs, 3])`` over the avatar's canonical surface triangles
+    (``avatar.surface``: the template, its openings capped): unseen where ``face_cos`` (of the template's
+    own triangles, :func:`template_face_views`) is below ``min_cos`` (the caps: always), and the centroid
+    of the nearest seen triangle (canonical space; the triangle's own where it is seen)."""
+    sv = avatar.surface.verts(face_cos.device)
+    sf = avatar.surface.faces(face_cos.device).long()
+    cen = sv[sf].mean(1)
+    seen = torch.zeros(sf.shape[0], dtype=torch.bool, device=face_cos.device)
+    seen[: face_cos.shape[0]] = face_cos >= min_cos
+    target = cen.clone()
+    if not bool(seen.any()):
+        return torch.zeros_like(seen), target
+    src = cen[seen]
+    idx = (~seen).nonzero().squeeze(1)
+    for i in range(0, idx.shape[0], 4096):
+        j = idx[i:i + 4096]
+        target[j] = src[torch.cdist(cen[j], src).argmin(1)]
+    return ~seen, target
+
+
+def texture_carry(avatar, mesh, lw: LossConfig, gen: torch.Generator, unseen: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Colour carried from the observed surface: mean ``|C(p) - sg(C(q))|`` over the ``lw.tex_carry_points``
+    area-uniform random surface points ``p`` whose closest canonical surface triangle is ``unseen``, ``q`` the
+    ``target`` of that triangle (:func:`carry_targets`). 0 when no sample is unseen."""
+    with torch.no_grad():
+        p = _surface_samples(mesh, int(lw.tex_carry_points), gen)
+        fi, _ = closest_faces(p, avatar.surface)
+        sel = unseen[fi.long()]
+        p, q = p[sel], target[fi.long()[sel]]
+    if p.shape[0] == 0:
+        return mesh.verts.new_zeros(())
+    with torch.no_grad():
+        cq = avatar.texture(q)
+    return (avatar.texture(p) - cq).abs().mean()
 
 
 @torch.no_grad()
@@ -213,7 +282,7 @@ class Objective:
 
     The terms, in this order (each where its weight is > 0 and it applies): ``pose_reg``,
     the views' :func:`view_losses`, the crops' as ``crop_<key>`` (× ``lw.crop_weight``), ``lap``,
-    ``sdf_reg``, ``sdf_residual`` (these three with a DMTet only), ``tex_smooth``.
+    ``sdf_reg``, ``sdf_residual`` (these three with a DMTet only), ``tex_smooth``, ``tex_carry`` (with ``model``).
     """
 
     def __init__(self, lw: LossConfig, avatar, views: dict, *, crops: Optional[dict] = None, pose_refine=None, perceptual,
@@ -223,6 +292,9 @@ class Objective:
         self.sdf_weights = None
         if model is not None and lw.sdf_residual > 0 and avatar.dmtet is not None and lw.sdf_unseen_weight != 1.0:
             self.sdf_weights = sdf_prior_weights(avatar, model, views, shape, lw.sdf_unseen_weight)
+        self.carry = None
+        if model is not None and lw.tex_carry > 0:
+            self.carry = carry_targets(avatar, template_face_views(model, views, shape), lw.tex_carry_cos)
 
     def __call__(self, mesh, step: int, gen: torch.Generator) -> dict[str, torch.Tensor]:
         """The weighted terms at iteration ``step`` for ``mesh`` (``avatar.extract()``); ``gen`` draws
@@ -253,4 +325,6 @@ class Objective:
             terms["sdf_residual"] = lw.sdf_residual * (r2 if self.sdf_weights is None else self.sdf_weights * r2).mean()
         if lw.tex_smooth > 0:
             terms["tex_smooth"] = lw.tex_smooth * texture_smoothness(avatar, mesh, lw, gen)
+        if lw.tex_carry > 0 and self.carry is not None:
+            terms["tex_carry"] = lw.tex_carry * texture_carry(avatar, mesh, lw, gen, *self.carry)
         return terms

@@ -126,6 +126,13 @@ class LossConfig:
     tex_smooth: float = 0.1  # val: body +0.4 dB masked PSNR with rgb_band, hand +0.07 (docs/RESULTS.md)
     tex_smooth_radius: float = 0.5
     tex_smooth_points: int = 8192
+    # colour carried from the observed surface (objective.texture_carry): mean |C(p) - sg(C(q))| over
+    # tex_carry_points random surface points p whose nearest template triangle no training view sees at a
+    # cosine >= tex_carry_cos (unseen, or only at grazing angles), q the centroid of the nearest template
+    # triangle that one does (canonical space); 0 = off
+    tex_carry: float = 0.0
+    tex_carry_cos: float = 0.5
+    tex_carry_points: int = 4096
     crops: bool = True  # extra head and hand renders for the body (paper: 256²)
     crop_resolution: int = 256
     crop_weight: float = 1.0
@@ -287,9 +294,13 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"optim.geometry_from must be in [0, 1) (a share of the iterations), got {cfg.optim.geometry_from}")
     if cfg.optim.lr_pose < 0:
         problems.append(f"optim.lr_pose must be >= 0 (0 = no pose refinement), got {cfg.optim.lr_pose}")
-    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "pose_reg", "crop_weight"):
+    for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "tex_carry", "pose_reg", "crop_weight"):
         if getattr(cfg.loss, name) < 0:
             problems.append(f"loss.{name} must be >= 0, got {getattr(cfg.loss, name)}")
+    if not 0.0 <= cfg.loss.tex_carry_cos < 1.0:
+        problems.append(f"loss.tex_carry_cos must be in [0, 1), got {cfg.loss.tex_carry_cos}")
+    if cfg.loss.tex_carry_points < 1:
+        problems.append(f"loss.tex_carry_points must be >= 1, got {cfg.loss.tex_carry_points}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
         problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
     if cfg.loss.perceptual_kind not in ("lpips_vgg", "lpips_alex", "ssim"):
