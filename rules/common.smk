@@ -132,8 +132,11 @@ def reconstruct_overrides(wildcards):
     ]
     if uses_prior(wildcards):
         ov += [f"guidance={guidance_backend()}", f"guidance.checkpoint={prior_path(kind)}"]
-    if config.get("iterations"):
-        ov.append(f"optim.iterations={int(config['iterations'])}")
+    iters = config.get("iterations")
+    if isinstance(iters, dict):  # per kind: {body: N, hand: N}
+        iters = iters.get(kind)
+    if iters:
+        ov.append(f"optim.iterations={int(iters)}")
     ov += variant_of(wildcards).overrides
     ov += model_overrides()
     ov += list(config.get("reconstruct_overrides", []))

@@ -69,3 +69,22 @@ def test_workflow_runs_caches_and_reruns_only_what_changed(tiny_workflow, snakem
     assert r.returncode == 0, out
     gen = [line for line in out.splitlines() if line.strip().startswith("generate_subject")]
     assert gen and gen[0].split()[-1] == "1", out  # hand_eval_002 only
+
+
+def test_iterations_per_kind_reach_each_reconstruction(snakemake_tiny, tmp_path):
+    """``iterations`` takes one value or one per kind ({body: N, hand: N}, the embedded default's form); a
+    kind it does not know is a config error naming the key."""
+    import re
+
+    r = snakemake_tiny.run(tmp_path, "-n", "-p", "--config", "iterations={body: 7, hand: 9}", timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    runs = [line for line in r.stdout.splitlines() if "havefun.reconstruct" in line]
+    assert runs
+    for line in runs:
+        kind = re.search(r"'subject=(body|hand)'", line).group(1)
+        assert f"'optim.iterations={ {'body': 7, 'hand': 9}[kind] }'" in line, line
+    assert {re.search(r"'subject=(body|hand)'", line).group(1) for line in runs} == {"body", "hand"}
+    one = snakemake_tiny.run(tmp_path, "-n", "-p", "--config", "iterations=5", timeout=600)
+    assert one.returncode == 0 and all("'optim.iterations=5'" in line for line in one.stdout.splitlines() if "havefun.reconstruct" in line)
+    bad = snakemake_tiny.run(tmp_path, "-n", "--config", "iterations={feet: 3}", timeout=600)
+    assert bad.returncode != 0 and "invalid workflow config at iterations" in bad.stdout + bad.stderr

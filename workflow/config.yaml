@@ -6,7 +6,7 @@
 #   ≥ 8 subjects per kind (GPU, or a long CPU run):        --configfile workflow/config.quality.yaml
 #   the paper-sized benchmark on a GPU:                    --configfile workflow/config.paper.yaml
 preset: default            # Hydra preset of the reconstruction: default | paper | test
-iterations: 100            # every reconstruction (null: the preset's 200); chosen on val: 100 beat 200 there (docs/RESULTS.md)
+iterations: {body: 100, hand: 200}   # per kind (null: the preset's 200); chosen on val (docs/RESULTS.md, round 4): body 100 beat 200, hand 200 beat 100
 device: auto               # auto | cpu | cuda
 split: eval                # eval: only the reported tables | val: choosing defaults (docs/DATA.md)
 benchmark:

@@ -18,7 +18,8 @@ loss:
 optim:
   checkpoint_every: 100
   # 200 iterations (both kinds): ~100 s of CPU for the 4-shot body, ~65 s for the hand with the LPIPS-VGG perceptual
-  # loss. The workflow's embedded default runs 100 (workflow/config.yaml `iterations`): on val subjects with the
-  # simulated estimator inputs, 100 iterations beat 200 (docs/RESULTS.md, "Defaults re-checked on val"): longer runs
-  # fit the few noisy views harder. (An earlier check on eval subjects with exact inputs found 300 no better than 200.)
+  # loss. The workflow's embedded default runs the body at 100 and the hand at 200 (workflow/config.yaml `iterations`,
+  # chosen on val with the simulated estimator inputs, docs/RESULTS.md "Iterations re-checked"): the body's longer run
+  # fits the few noisy views harder (LPIPS 0.038 at 100, 0.044 at 200); the hand, whose geometry barely moves, gains
+  # 0.5 dB from 100 to 200.
   iterations: 200

@@ -36,9 +36,13 @@ properties:
     items: {type: integer, minimum: 1, maximum: 8}
     default: [2, 4, 8]
   iterations:
-    description: "reconstruction iterations of every run (null: the preset's; the embedded default's choice is measured on val, docs/RESULTS.md)"
-    type: [integer, "null"]
+    description: "reconstruction iterations of every run, or per kind ({body: N, hand: N}); null (or a kind left out): the preset's. The embedded default's choice is measured on val, docs/RESULTS.md"
+    type: [integer, "null", object]
     minimum: 1
+    properties:
+      body: {type: [integer, "null"], minimum: 1}
+      hand: {type: [integer, "null"], minimum: 1}
+    additionalProperties: false
     default: null
   ablation_subjects:
     description: subjects per kind of the ablation tables (the first N of the comparison's)
