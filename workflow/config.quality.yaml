@@ -1,5 +1,5 @@
 # Many subjects: ≥ 8 per kind for every table, for a GPU machine (device: cuda) or a long CPU run
-# (200 reconstructions at 100 iterations: about 3 CPU-hours at today's default-preset cost on the Intel Xeon development
+# (200 reconstructions at the embedded default's 100 (body) and 200 (hand) iterations: about 3–4 CPU-hours at today's default-preset cost on the Intel Xeon development
 # machine, 2.7x that on the AMD EPYC one; 2 cores halve the wall time).
 #   snakemake --cores 4 --resources gpu=1 --configfile workflow/config.quality.yaml --config device=cuda
 #   snakemake --cores 2 --configfile workflow/config.quality.yaml                    (CPU, hours)
