@@ -111,16 +111,18 @@ class Avatar(nn.Module):
             # the surface the DMTet starts from, is fitted to and takes its skinning from:
             # the template, its openings capped when cfg.cap (havefun.geometry.openings.cap_openings)
             capped = cap_openings(verts, faces) if cfg.cap else None
+            expr = model.expr_dirs if model.num_expr > 0 else None
             if capped is not None and capped.loops:
                 sv, sf = capped.verts, capped.faces
                 self.surface = TemplateMesh(sv, sf)
-                self.surface_weights = capped.extend(model.skin_weights)
-                self.surface_expr = capped.extend(model.expr_dirs) if model.num_expr > 0 else None
+                weights, expr = capped.extend(model.skin_weights), (capped.extend(expr) if expr is not None else None)
             else:
                 sv, sf = verts, model.faces.to(torch.int32)
                 self.surface = self.template
-                self.surface_weights = model.skin_weights
-                self.surface_expr = model.expr_dirs if model.num_expr > 0 else None
+                weights = model.skin_weights
+            # buffers (not saved): they follow the avatar's .to(device) like the model's own
+            self.register_buffer("surface_weights", weights.detach().clone(), persistent=False)
+            self.register_buffer("surface_expr", None if expr is None else expr.detach().clone(), persistent=False)
             grid = int(cfg.grid) if str(cfg.grid).isdigit() and cfg.grid_shape == "box" else cfg.grid
             # init_geometry=False (from_state): the SDF comes from the checkpoint, not from the template
             self.dmtet = DMTet.from_mesh(sv, sf, grid=grid, margin=cfg.margin, max_disp_cells=cfg.max_disp_cells, shape=cfg.grid_shape,

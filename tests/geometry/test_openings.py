@@ -197,6 +197,9 @@ def test_avatar_cap_lids_the_hand_wrist_and_transfers_the_rims_skinning():
     a = Avatar(model, shape, AvatarConfig(grid="32", cap=True, init_fit_steps=0))
     assert AvatarConfig().cap is True
     assert a.surface.num_faces == model.faces.shape[0] + 20  # the wrist's loop of 20 edges, capped
+    # the capped skinning follows the avatar's .to(device) (buffers) and is not saved in its checkpoints
+    assert "surface_weights" in dict(a.named_buffers()) and "surface_weights" not in a.state_dict()
+    assert a.surface_weights.shape == (model.num_verts + 1, model.skin_weights.shape[1])
     m = a.extract()
     t = mesh_topology(m.verts, m.faces)
     assert t["boundary_edges"] == 0 and t["components"] == 1
