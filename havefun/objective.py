@@ -186,6 +186,14 @@ def texture_smoothness(avatar, mesh, lw: LossConfig, gen: torch.Generator) -> to
     return (avatar.texture(p) - avatar.texture(q)).abs().mean()
 
 
+def _posed_template_raster(model, tgt: dict, shape: torch.Tensor, cams: Cameras):
+    """``(posed [B, V, 3], faces int32 [F, 3], rast [B, H, W, 4])``: the template in the training views'
+    (estimated) poses, rasterised in ``cams`` (face id + 1 in ``rast[..., 3]``, 0 = background)."""
+    posed = model(tgt["pose"], shape=shape, expression=tgt["expression"] if model.num_expr else None, transl=tgt["transl"]).vertices
+    faces = model.faces.to(device=posed.device, dtype=torch.int32).contiguous()
+    return posed, faces, rasterize(cams.project(posed).contiguous(), faces, cams.resolution)
+
+
 @torch.no_grad()
 def template_face_views(model, tgt: dict, shape: torch.Tensor) -> torch.Tensor:
     """float ``[F]``: per template triangle, the largest cosine between its posed normal and the direction
@@ -194,9 +202,7 @@ def template_face_views(model, tgt: dict, shape: torch.Tensor) -> torch.Tensor:
     cams = tgt["cameras"]
     if cams.width == cams.height and cams.width < 512:  # at a low training resolution small triangles fall between pixels
         cams = cams.resize(512, 512)
-    posed = model(tgt["pose"], shape=shape, expression=tgt["expression"] if model.num_expr else None, transl=tgt["transl"]).vertices
-    faces = model.faces.to(device=posed.device, dtype=torch.int32).contiguous()
-    rast = rasterize(cams.project(posed).contiguous(), faces, cams.resolution)
+    posed, faces, rast = _posed_template_raster(model, tgt, shape, cams)
     tri = posed[:, faces.long()]  # [B, F, 3, 3]
     normal = F.normalize(torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1), dim=-1)
     to_cam = F.normalize(cams.centers.to(posed)[:, None] - tri.mean(2), dim=-1)
@@ -239,11 +245,10 @@ def texture_carry(avatar, mesh, lw: LossConfig, gen: torch.Generator, unseen: to
         p = _surface_samples(mesh, int(lw.tex_carry_points), gen)
         fi, _ = closest_faces(p, avatar.surface)
         sel = unseen[fi.long()]
-        p, q = p[sel], target[fi.long()[sel]]
-    if p.shape[0] == 0:
-        return mesh.verts.new_zeros(())
-    with torch.no_grad():
-        cq = avatar.texture(q)
+        if not bool(sel.any()):
+            return mesh.verts.new_zeros(())
+        p = p[sel]
+        cq = avatar.texture(target[fi.long()[sel]])
     return (avatar.texture(p) - cq).abs().mean()
 
 
@@ -252,10 +257,7 @@ def sdf_prior_weights(avatar, model, tgt: dict, shape: torch.Tensor, unseen_weig
     """Per grid vertex ``[Nv]``: 1 where the nearest template triangle is seen by a training view
     (front-most at some pixel of the posed template in that view's camera), ``unseen_weight``
     elsewhere: the weight of the SDF residual prior (``loss.sdf_unseen_weight``)."""
-    cams = tgt["cameras"]
-    posed = model(tgt["pose"], shape=shape, expression=tgt["expression"] if model.num_expr else None, transl=tgt["transl"]).vertices
-    faces = model.faces.to(device=posed.device, dtype=torch.int32).contiguous()
-    rast = rasterize(cams.project(posed).contiguous(), faces, cams.resolution)
+    posed, faces, rast = _posed_template_raster(model, tgt, shape, tgt["cameras"])
     seen = torch.zeros(faces.shape[0] + 1, dtype=torch.bool, device=posed.device)
     seen[rast[..., 3].reshape(-1).round().long()] = True
     face_idx, _ = closest_faces(avatar.dmtet.grid_verts, avatar.surface)

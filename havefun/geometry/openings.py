@@ -146,9 +146,9 @@ def cap_openings(verts_vx3: torch.Tensor, faces_fx3: torch.Tensor) -> CappedMesh
     """The template closed: each boundary loop gets a vertex at its centroid and a fan of triangles to
     it, oriented like the rest (each boundary edge ``a→b`` of a face is walked ``b→a`` by its cap
     triangle), so the winding number and the signed distance see a closed surface. A closed template
-    (the Anny body) comes back as it is. The DMTet's signed distance and its anchoring use it: the hand's
-    open wrist then starts as a flat lid on the wrist's rim instead of a surface where the sign of the
-    distance flips between grid vertices (a staircase of half cells)."""
+    (the Anny body) comes back as it is. The DMTet's signed distance, initial fit and skinning transfer use
+    it (``model.cap``): the hand's open wrist then starts as a flat lid on the wrist's rim instead of a
+    surface where the sign of the distance flips between grid vertices (a staircase of half cells)."""
     if not isinstance(verts_vx3, torch.Tensor) or verts_vx3.ndim != 2 or verts_vx3.shape[1] != 3:
         raise ValueError(f"cap_openings(): verts must be a float tensor [V, 3], got {getattr(verts_vx3, 'shape', type(verts_vx3))}")
     f = np.asarray(faces_fx3.detach().cpu() if isinstance(faces_fx3, torch.Tensor) else faces_fx3, dtype=np.int64).reshape(-1, 3)
