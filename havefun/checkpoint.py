@@ -94,9 +94,10 @@ def remove_stale(run_dir: Path, why: str) -> None:
 
 
 def save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, gen_state, fingerprint: Optional[dict] = None,
-                    pose_refine=None) -> None:
+                    pose_refine=None, shape_refinement: Optional[dict] = None) -> None:
     """Write ``checkpoint.pt`` atomically: the fingerprint, the next step, the avatar's state, the pose
-    corrections, Adam's and the scheduler's states, the logged rows and the generator's state."""
+    corrections, Adam's and the scheduler's states, the logged rows, the generator's state and the
+    shape refinement's record (``optim.shape_steps``)."""
     state = {
         "fingerprint": fingerprint,
         "step": step,
@@ -106,6 +107,7 @@ def save_checkpoint(path: Path, avatar, opt, sched, step: int, log_rows: list, g
         "scheduler": sched.state_dict(),
         "log": log_rows,
         "rng": gen_state,
+        "shape_refinement": shape_refinement,
     }
     save_torch(state, path)
 

@@ -56,6 +56,7 @@ from havefun.io.errors import ReconstructionError
 from havefun.losses import Perceptual
 from havefun.objective import Objective, crop_views, prepare_views, view_losses
 from havefun.pose_refine import PoseRefinement
+from havefun.shape_refine import refine_shape
 
 __all__ = ["reconstruct", "ReconstructionError", "main", "prepare_views", "crop_views", "view_losses", "load_parametric_model",
            "check_subject_model", "optimizer_groups", "run_fingerprint", "NOT_HASHED", "RESUME_MODES", "FINAL_ARTIFACTS", "RUN_FILES",
@@ -86,6 +87,19 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     t_start = time.time()
 
     model, shape, tgt, crops = _load_targets(cfg, device)
+    pose_refine = _make_pose_refinement(cfg, model, shape, tgt, device)
+    ckpt_path = run_dir / "checkpoint.pt"
+    fingerprint = run_fingerprint(cfg)
+    state = load_checkpoint(run_dir, mode, fingerprint, device)
+    shape_info = None
+    if cfg.optim.shape_steps > 0:  # the estimated shape refined on the photos' masks (havefun.shape_refine)
+        if state is not None:  # resuming: the shape the run was built with
+            shape = state["avatar"]["shape"].to(device=device, dtype=torch.float32).reshape(-1)
+            shape_info = state.get("shape_refinement")
+        else:
+            shape, shape_info = refine_shape(model, shape, tgt, steps=cfg.optim.shape_steps, lr=cfg.optim.lr_shape,
+                                             shape_reg=cfg.optim.shape_reg, pose_refine=pose_refine, lr_pose=cfg.optim.lr_pose,
+                                             pose_reg=cfg.loss.pose_reg)
 
     torch.manual_seed(cfg.optim.seed)
     avatar = Avatar(model, shape, AvatarConfig.of(cfg.model, cfg.method)).to(device)
@@ -93,7 +107,6 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         avatar.dmtet.deform.requires_grad_(False)  # optim.lr_deform=0: the displacement stays at zero
     perceptual = Perceptual.from_config(cfg.loss)
     groups = optimizer_groups(cfg, avatar)
-    pose_refine = _make_pose_refinement(cfg, model, shape, tgt, device)
     if pose_refine is not None:
         groups.append({"params": list(pose_refine.parameters()), "lr": cfg.optim.lr_pose, "name": "pose"})
     # fused: one kernel per parameter instead of ~8 passes over the hash table (2M entries at the
@@ -106,11 +119,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     objective = Objective(cfg.loss, avatar, tgt, crops=crops, pose_refine=pose_refine, perceptual=perceptual, iterations=iters,
                           model=model, shape=shape[None])
 
-    ckpt_path = run_dir / "checkpoint.pt"
     log_rows: list[dict] = []
     start = 0
-    fingerprint = run_fingerprint(cfg)
-    state = load_checkpoint(run_dir, mode, fingerprint, device)
     if state is not None:
         log_rows, start = restore(state, run_dir, avatar, opt, sched, gen, pose_refine)
 
@@ -118,6 +128,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         tmp.write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
 
     geometry_from = int(round(cfg.optim.geometry_from * iters))
+    geometry_until = int(round(cfg.optim.geometry_until * iters))
     bar = tqdm(range(start, iters), initial=start, total=iters, disable=not cfg.progress, desc="reconstruct", file=sys.stderr)
     last_good = start
     step = start
@@ -148,7 +159,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             last_checked = step
         opt.zero_grad(set_to_none=True)
         total.backward()
-        if step < geometry_from:  # optim.geometry_from: Adam skips parameters without a gradient
+        if step < geometry_from or step >= geometry_until:  # optim.geometry_from/_until: Adam skips parameters without a gradient
             for p in avatar.geometry_parameters():
                 p.grad = None
         opt.step()
@@ -160,7 +171,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
             log_rows.append(row)
             bar.set_postfix({k: f"{v:.4f}" for k, v in row.items() if k not in ("step", "verts")})
         if (step + 1) % cfg.optim.checkpoint_every == 0:
-            save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state(), fingerprint, pose_refine)
+            save_checkpoint(ckpt_path, avatar, opt, sched, step + 1, log_rows, gen.get_state(), fingerprint, pose_refine,
+                            shape_refinement=shape_info)
             last_good = step + 1
     else:
         step = iters
@@ -169,7 +181,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         return run_dir  # stopped as if killed: leave the checkpoint, no final artifacts
 
     _write_results(run_dir, cfg, avatar, model, tgt, log_rows, pose_refine=pose_refine, perceptual=perceptual, guidance=guidance,
-                   device=device, t_start=t_start, fingerprint=fingerprint)
+                   device=device, t_start=t_start, fingerprint=fingerprint, shape_refinement=shape_info)
     return run_dir
 
 
@@ -209,7 +221,7 @@ def _make_pose_refinement(cfg: ReconstructConfig, model, shape: torch.Tensor, tg
 
 
 def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: dict, log_rows: list[dict], *, pose_refine, perceptual,
-                   guidance, device, t_start: float, fingerprint: dict) -> None:
+                   guidance, device, t_start: float, fingerprint: dict, shape_refinement: dict | None = None) -> None:
     """The final artifacts: ``avatar.pt``, ``losses.csv``, ``renders/`` and ``meta.json`` (written last)."""
     avatar.save(run_dir / "avatar.pt")
     _write_losses(run_dir / "losses.csv", log_rows)
@@ -235,6 +247,7 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
         "seconds": time.time() - t_start,
         "mesh": mesh_stats,
         "pose_refinement": pose_refine.describe() if pose_refine is not None else None,
+        "shape_refinement": shape_refinement,
         "train_resolution": tgt["cameras"].width,
         "fingerprint": {k: v for k, v in fingerprint.items() if k != "items"},
     })

@@ -330,3 +330,21 @@ def test_geometry_from_holds_the_fitted_surface_then_lets_it_move(hand_subject, 
     assert meta["mesh"]["components"] >= 1 and av.dmtet is not None
     with pytest.raises(ValueError, match="geometry_from"):
         reconstruct(_cfg(hand_subject, tmp_path / "bad", "optim.geometry_from=1.0"))
+
+
+def test_geometry_until_holds_the_surface_for_the_last_steps(hand_subject, tmp_path):
+    """``optim.geometry_until``: from that share of the iterations on, the SDF and displacement stay as
+    they were (the texture goes on training on the final surface)."""
+    over = ("optim.iterations=4", "optim.geometry_until=0.5", "optim.checkpoint_every=2")
+    done = reconstruct(_cfg(hand_subject, tmp_path / "a", *over))
+    reconstruct(_cfg(hand_subject, tmp_path / "b", *over, "stop_after=2"))
+    at2 = torch.load(tmp_path / "b" / "checkpoint.pt", map_location="cpu", weights_only=False)["avatar"]["state_dict"]
+    end = torch.load(done / "avatar.pt", map_location="cpu", weights_only=False)["state_dict"]
+    assert torch.equal(end["dmtet.sdf"], at2["dmtet.sdf"]) and torch.equal(end["dmtet.deform"], at2["dmtet.deform"])
+    free = torch.load(reconstruct(_cfg(hand_subject, tmp_path / "c", "optim.iterations=4")) / "avatar.pt", map_location="cpu",
+                      weights_only=False)["state_dict"]
+    assert not torch.equal(free["dmtet.sdf"], end["dmtet.sdf"])  # without the hold the last steps move it
+    tex = [k for k in end if k.startswith("texture.")]
+    assert tex and any(not torch.equal(end[k], at2[k]) for k in tex)  # the texture trained on
+    with pytest.raises(ValueError, match="geometry_until"):
+        reconstruct(_cfg(hand_subject, tmp_path / "bad", "optim.geometry_until=0"))

@@ -124,7 +124,7 @@ class LossConfig:
     # texture smoothness: mean |C(p) - C(p + δ)| over tex_smooth_points random surface points, δ ~ N(0, σ²)
     # with σ = tex_smooth_radius grid cells (colour where no pixel looks follows its surroundings)
     tex_smooth: float = 0.1  # val: body +0.4 dB masked PSNR with rgb_band, hand +0.07 (docs/RESULTS.md)
-    tex_smooth_radius: float = 0.5
+    tex_smooth_radius: float = 0.5  # the CPU default's hand 0.125 (configs/preset_kind/default_hand.yaml; val)
     tex_smooth_points: int = 8192
     # colour carried from the observed surface (objective.texture_carry): mean |C(p) - sg(C(q))| over
     # tex_carry_points random surface points p whose nearest template triangle no training view sees at a
@@ -163,10 +163,20 @@ class OptimConfig:
     # per-bone rotation corrections (radians) and per-view translation (tenths of the template's
     # size); 0 = the estimates as given. 0.002 chosen on val with estimator noise on (docs/RESULTS.md)
     lr_pose: float = 0.002
+    # refinement of the estimated shape on the photos' masks before the avatar is built
+    # (havefun.shape_refine, with the pose corrections): Adam steps (0 = the estimate as given), the
+    # step (shape units) and × the mean squared shape change. Off: on val (hand, 100 steps, shape_reg 10)
+    # masked PSNR 23.00 -> 22.75 dB, worse on 2 of 3: the estimated masks are eroded at thin parts
+    # and the shape follows them (docs/RESULTS.md, round 5)
+    shape_steps: int = 0
+    lr_shape: float = 0.005
+    shape_reg: float = 0.0
     # the geometry (SDF, displacement, offset) stays as initialised for this share of the iterations:
     # the texture and the pose corrections settle first, so the surface does not bend to absorb the
     # photos' pose errors (0 = from the first step)
     geometry_from: float = 0.0
+    # ... and from this share of the iterations on (1 = to the end): the texture's last steps on the final surface
+    geometry_until: float = 1.0
     milestones: list[int] = field(default_factory=list)  # lr × gamma at these steps (paper body: 7500, 15000)
     gamma: float = 0.1
     checkpoint_every: int = 100
@@ -290,8 +300,16 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"loss.mask_band must be >= 0 (pixels), got {cfg.loss.mask_band}")
     if cfg.model.init_fit_steps < 0:
         problems.append(f"model.init_fit_steps must be >= 0, got {cfg.model.init_fit_steps}")
+    if not 0.0 < cfg.optim.geometry_until <= 1.0 or cfg.optim.geometry_until <= cfg.optim.geometry_from:
+        problems.append(f"optim.geometry_until must be in (optim.geometry_from, 1] (a share of the iterations), got {cfg.optim.geometry_until}")
     if not 0.0 <= cfg.optim.geometry_from < 1.0:
         problems.append(f"optim.geometry_from must be in [0, 1) (a share of the iterations), got {cfg.optim.geometry_from}")
+    if cfg.optim.shape_steps < 0:
+        problems.append(f"optim.shape_steps must be >= 0 (0 = the estimated shape as given), got {cfg.optim.shape_steps}")
+    if not cfg.optim.lr_shape > 0:
+        problems.append(f"optim.lr_shape must be > 0, got {cfg.optim.lr_shape}")
+    if cfg.optim.shape_reg < 0:
+        problems.append(f"optim.shape_reg must be >= 0, got {cfg.optim.shape_reg}")
     if cfg.optim.lr_pose < 0:
         problems.append(f"optim.lr_pose must be >= 0 (0 = no pose refinement), got {cfg.optim.lr_pose}")
     for name in ("rgb", "perceptual", "normal", "depth", "mask", "lap", "sdf_reg", "sdf_residual", "sdf_unseen_weight", "tex_smooth", "tex_smooth_radius", "tex_carry", "pose_reg", "crop_weight"):
