@@ -7,9 +7,12 @@
 # Round 4: FS-Anny-Hand's template is nearly its true surface, and every geometry update fitted the photos' noise
 # (the geometry frozen at its initial fit scored best on val). The grid's displacement is not trained (lr_deform 0)
 # and the SDF residual prior is 100 (was 10): val masked PSNR 22.49 -> 23.00 dB with the capped wrist, better on 3 of 3.
+# Round 5: the texture smoothness term's radius 0.125 grid cells (was 0.5, ~2.5 mm on the hand's 48-cell grid, wider
+# than a nail): val masked PSNR at the workflow's 200 iterations 23.49 -> 23.97 dB, better on 3 of 3; the body keeps 0.5.
 # The paper preset keeps the paper's weights (configs/subject/hand.yaml).
 loss:
   mask: 0.25
   sdf_residual: 100.0
+  tex_smooth_radius: 0.125
 optim:
   lr_deform: 0.0
