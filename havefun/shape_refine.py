@@ -2,15 +2,17 @@
 
 The subject's shape parameters come from an estimator (a fitter on real photos; the benchmark's
 simulated one) and are a little off: on FS-Anny-Hand a shape error of ~0.02 per parameter makes the
-template's outline miss the photos' by a share of a pixel all round (its rendered area ~1.4 % below
+template's outline miss the photos' by a share of a pixel all round (its rendered area ~1.5 % below
 the truth's on ``hand_val_000``). Everything the avatar is built from follows that shape: the
 template, the DMTet's initial SDF and its prior, the skinning. Field practice (SelfRecon, Vid2Avatar,
 the fitters of ICON and ECON) refines the parametric model's shape together with the poses against
 the images before or while it fits the surface; here a short stage of its own does so, on the
 template alone (a few thousand triangles, cheap), with the photos' pose corrections
 (:class:`havefun.pose_refine.PoseRefinement`) optimised jointly, so that the shape does not absorb
-a view's pose error. The shape is a handful of numbers seen from every photo: it cannot fit one
-photo's mask noise the way a free surface does.
+a view's pose error. The shape is a handful of numbers seen from every photo: it averages one
+photo's mask noise out, but not an error all the masks share. Off by default (``optim.shape_steps=0``):
+the benchmark's estimated masks are eroded at thin parts (docs/DATA.md), the refined hand's fingers
+follow them, and on the val hands masked PSNR falls (docs/RESULTS.md, round 5).
 
 The objective: the mask term of the reconstruction (mean squared difference of the antialiased
 coverage and the photo's mask), plus ``shape_reg`` × the mean squared shape change and ``pose_reg``
