@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import torch
 
+from havefun.losses import mask_loss
 from havefun.render import render_mesh
 
 __all__ = ["refine_shape"]
@@ -57,7 +58,7 @@ def refine_shape(model, shape: torch.Tensor, tgt: dict, *, steps: int, lr: float
         s = (shape + delta).clamp(lo, hi)
         verts = model(pose, shape=s[None].expand(pose.shape[0], -1), expression=expr, transl=transl).vertices
         out = render_mesh(verts, faces, tgt["cameras"])
-        mask = (out.mask - target).square().mean()
+        mask = mask_loss(out.mask, target)  # the reconstruction's mask term (Eq. 10), unweighted
         last = float(mask.detach())
         first = last if first is None else first
         if step == steps:
