@@ -33,17 +33,15 @@ PARTS = ("wrist", "outline", "inside", "outside")
 def _load(run: Path):
     from havefun.avatar import Avatar
     from havefun.data import load_subject
-    from havefun.evaluate import root_shift
+    from havefun.evaluate import aligned_eval_batch
 
     meta_path = run / "meta.json"
     if not (run / "avatar.pt").is_file() or not meta_path.is_file():
         raise SystemExit(f"gap.py: {run} is not a finished run (it needs avatar.pt and meta.json)")
     meta = json.loads(meta_path.read_text())
     subject = load_subject(meta["subject"], splits=("train", "eval"))
-    ev = subject.batch("eval", device="cpu")
     avatar = Avatar.load(run / "avatar.pt", device="cpu")
-    ev["transl"] = ev["transl"] + root_shift(avatar.model, subject.meta.shape, avatar.shape).to(ev["transl"])
-    return meta, ev, avatar
+    return meta, aligned_eval_batch(subject, avatar), avatar
 
 
 def _render(avatar, ev, supersample: int = 1, chunk: int = 4):
@@ -78,17 +76,11 @@ def _render(avatar, ev, supersample: int = 1, chunk: int = 4):
 def _near_openings(avatar, points, covered, cm: float):
     """bool ``[N, H, W]``: ``covered`` pixels whose canonical point lies within ``cm`` of an opening's plane (and
     within 1.5 radii of its axis) of ``avatar``'s template."""
-    import torch
-
     from havefun.geometry.openings import template_openings
 
     op = template_openings(avatar.template_verts, avatar.model.faces)
-    near = torch.zeros(points.shape[:3], dtype=torch.bool)
-    for c, n, r in zip(op.centres, op.normals, op.radii):
-        d = points - c
-        along = d @ n
-        radial = (d - along[..., None] * n).norm(dim=-1)
-        near |= (along.abs() < cm / 100.0) & (radial < 1.5 * r)
+    h, r = op.height_radius(points)  # [N, H, W, K]
+    near = ((h.abs() < cm / 100.0) & (r < 1.5 * op.radii.to(points))).any(-1)
     return near & covered
 
 

@@ -35,7 +35,7 @@ import torch
 from havefun.app import hydra_app, resolve_device
 from havefun.config import EvaluateConfig, register_configs
 
-__all__ = ["evaluate", "unseen_views", "geometry_of", "REF_SHOTS", "main"]
+__all__ = ["evaluate", "aligned_eval_batch", "root_shift", "unseen_views", "geometry_of", "REF_SHOTS", "main"]
 
 #: the shot count whose unseen views form the fixed comparison set ``unseen_by_2`` of every run
 REF_SHOTS = 2
@@ -89,6 +89,15 @@ def root_shift(model, subject_shape, avatar_shape) -> torch.Tensor:
     return (j[0] - j[1]).float()
 
 
+def aligned_eval_batch(subject, avatar, device="cpu") -> dict:
+    """``subject.batch("eval")`` with the frames' translation root-aligned for ``avatar``'s shape: the eval
+    frames root-align the subject's (fitted) shape with the truth (docs/DATA.md); an avatar of another shape
+    (e.g. one reconstructed from oracle inputs) is aligned for its own (:func:`root_shift`)."""
+    ev = subject.batch("eval", device=device)
+    ev["transl"] = ev["transl"] + root_shift(avatar.model, subject.meta.shape, avatar.shape).to(ev["transl"])
+    return ev
+
+
 def evaluate(cfg: EvaluateConfig) -> dict:
     """Evaluate one run; returns the metrics dict written to ``metrics.json``."""
     import imageio.v3 as iio
@@ -122,10 +131,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
         made = f" (it was reconstructed from {meta['subject']})" if meta.get("subject") else ""
         raise ValueError(f"the avatar in {run} is a {avatar.model.kind} avatar of the {avatar.model.model_id!r} model, but the subject at "
                          f"{subject_dir} is a {subject.meta.kind} of the {subject.meta.model!r} model{made}; pass its own subject_dir")
-    ev = subject.batch("eval", device=device)
-    # the eval frames' translation root-aligns the subject's (fitted) shape with the truth (docs/DATA.md);
-    # an avatar of another shape (e.g. one reconstructed from oracle inputs) is aligned for its own
-    ev["transl"] = ev["transl"] + root_shift(avatar.model, subject.meta.shape, avatar.shape).to(ev["transl"])
+    ev = aligned_eval_batch(subject, avatar, device)
     cams = ev["cameras"]
     with torch.no_grad():
         mesh = avatar.extract()

@@ -39,6 +39,14 @@ class Openings:
     def __len__(self) -> int:
         return int(self.centres.shape[0])
 
+    def height_radius(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(h, r)``, float ``[..., K]`` each, for ``points [..., 3]``: the height of each point over each
+        opening's plane (along its outward normal) and its distance from the opening's axis."""
+        c, n = self.centres.to(points), self.normals.to(points)
+        d = points[..., None, :] - c  # [..., K, 3]
+        h = (d * n).sum(-1)
+        return h, (d - h[..., None] * n).norm(dim=-1)
+
 
 def _boundary_loops(faces: np.ndarray) -> list[list[int]]:
     """Vertex loops of the boundary edges (edges of exactly one face), each in walking order."""
@@ -101,11 +109,8 @@ def cut_openings(mesh: SurfaceMesh, openings: Openings, inset: float) -> Surface
     f = mesh.faces.long()
     with torch.no_grad():
         cen = mesh.verts.detach()[f].mean(1)  # [F, 3]
-        c, n, rad = (x.to(cen) for x in (openings.centres, openings.normals, openings.radii))
-        d = cen[:, None, :] - c[None]  # [F, K, 3]
-        h = (d * n[None]).sum(-1)  # [F, K] height over each hole's plane
-        r = (d - h[..., None] * n[None]).norm(dim=-1)
-        cut = ((h > -inset) & (r < 1.25 * rad[None])).any(1)
+        h, r = openings.height_radius(cen)  # [F, K]
+        cut = ((h > -inset) & (r < 1.25 * openings.radii.to(cen))).any(1)
     if not bool(cut.any()):
         return mesh
     f = f[~cut]
