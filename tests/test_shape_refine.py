@@ -63,7 +63,7 @@ def test_zero_steps_is_the_estimate_and_bad_arguments_raise():
 
 
 def test_reconstruction_with_shape_refinement(tmp_path):
-    from tests.test_reconstruct import _cfg
+    from reconstruct_helpers import reconstruct_config as _cfg
     from havefun.config import validate_reconstruct
     from havefun.data.benchmark import BenchmarkConfig, NoiseConfig, generate_subject
     from havefun.reconstruct import reconstruct
