@@ -5,7 +5,13 @@
 # Laplacian normal term 1 (the hand's λ_lap) keep them whole: val masked PSNR 14.38 -> 14.59 dB, PSNR 22.68 -> 24.01,
 # LPIPS 0.059 -> 0.038, Chamfer 1.21 -> 1.00 cm, 1.3 components. The paper preset keeps the paper's body losses
 # (configs/subject/body.yaml: no Laplacian term).
+# Round 7 ("The body's head and hand crops"): the crops' terms at 0.3 of a view's (was 1). The CPU default's 64² crops
+# are cut from 128² images: a hand's box is 11-17 source pixels wide, upsampled ~4x, and each of its pixels weighs
+# ~70x as much in its crop as in the view (the head's ~40x); at weight 1 they swell the forearms and hands into blobs.
+# Val LPIPS 0.058 / 0.038 / 0.036 -> 0.053 / 0.037 / 0.033 at 2 / 4 / 8 shots, masked PSNR +0.19 / +0.06 / -0.06 dB.
+# Real photos are preprocessed at 512² (docs/PHOTOS.md), so their crops carry detail the views do not: not measured.
 loss:
   mask: 0.5
   sdf_residual: 10.0
   lap: 1.0
+  crop_weight: 0.3
