@@ -1,7 +1,7 @@
 """Where one run's evaluation error differs from another's, on the same subject (a script, not a test): the
 split behind docs/RESULTS.md's "Where the hand's gap to `template` is now" (issue 18, round 6).
 
-    python benchmarks/gap.py RUN_A RUN_B [RUN_A2 RUN_B2 ...] [--supersample 4] [--wrist-cm 2] [--band-px 3]
+    python benchmarks/gap.py RUN_A RUN_B [RUN_A2 RUN_B2 ...] [--supersample 4] [--wrist-cm 2] [--band-px 3] [--swap]
 
 Each pair is two finished runs (``avatar.pt`` and ``meta.json``, e.g. HaveFun and ``method=template``) of one
 subject. Both are rendered in the subject's evaluation views as ``havefun.evaluate`` renders them (root-aligned,
@@ -17,6 +17,9 @@ pixels, mean over the colour channels) is split into four disjoint parts that ad
 Then each run's masked PSNR (as the evaluation computes it) rendered as above and supersampled
 ``--supersample``× and box-filtered, which tells how much of a difference at the outline is the
 rasterizer's antialiasing rather than the surface.
+
+``--swap`` instead renders each run's surface with each run's texture field (masked PSNR and LPIPS of the four):
+whether a difference lies in the surface or in the colours (docs/RESULTS.md round 7).
 """
 
 from __future__ import annotations
@@ -42,6 +45,14 @@ def _load(run: Path):
     subject = load_subject(meta["subject"], splits=("train", "eval"))
     avatar = Avatar.load(run / "avatar.pt", device="cpu")
     return meta, aligned_eval_batch(subject, avatar), avatar
+
+
+def _load_pair(run_a, run_b):
+    """The two runs' ``_load`` results; they must be runs of one subject."""
+    loaded = [_load(Path(r)) for r in (run_a, run_b)]
+    if loaded[0][0]["subject"] != loaded[1][0]["subject"]:
+        raise SystemExit(f"gap.py: {run_a} and {run_b} are runs of different subjects")
+    return loaded
 
 
 def _render(avatar, ev, supersample: int = 1, chunk: int = 4):
@@ -95,9 +106,7 @@ def gap(run_a, run_b, *, supersample: int = 4, wrist_cm: float = 2.0, band_px: i
 
     if supersample < 1 or band_px < 1 or wrist_cm < 0:
         raise ValueError(f"gap(): supersample and band_px must be >= 1 and wrist_cm >= 0, got {supersample}, {band_px}, {wrist_cm}")
-    loaded = [_load(Path(r)) for r in (run_a, run_b)]
-    if loaded[0][0]["subject"] != loaded[1][0]["subject"]:
-        raise SystemExit(f"gap.py: {run_a} and {run_b} are runs of different subjects")
+    loaded = _load_pair(run_a, run_b)
     ev = loaded[0][1]
     gt_rgb, gt_mask = ev["rgb"], ev["mask"][..., 0]
     renders = [_render(av, e) for _, e, av in loaded]
@@ -123,6 +132,29 @@ def gap(run_a, run_b, *, supersample: int = 4, wrist_cm: float = 2.0, band_px: i
     return out
 
 
+def swap(run_a, run_b) -> dict:
+    """Each run's surface rendered with each run's texture field (both are fields over the canonical space), in the
+    eval views as :func:`gap` renders them. Returns ``{"subject", "cells": {"AA", "AB", "BA", "BB"}}``, the key's
+    first letter the surface's run, its second the texture field's, each cell ``{"psnr_masked", "lpips"}`` (the
+    evaluation's metrics; ``lpips`` None where LPIPS is unavailable): which of the two a difference lies in."""
+    from havefun.metrics import evaluate_views
+
+    loaded = dict(zip("AB", _load_pair(run_a, run_b)))
+    cells = {}
+    for g in "AB":
+        _, ev, av = loaded[g]
+        own = av.texture
+        for t in "AB":
+            av.texture = loaded[t][2].texture
+            try:
+                rgb, mask, _ = _render(av, ev)
+            finally:
+                av.texture = own
+            m = evaluate_views(rgb, ev["rgb"], ev["mask"], mask[..., None])
+            cells[g + t] = {"psnr_masked": m["psnr_masked"]["mean"], "lpips": m["lpips"]["mean"]}
+    return {"subject": loaded["A"][0]["subject"], "cells": cells}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="pairs of run folders: RUN_A RUN_B [RUN_A2 RUN_B2 ...]")
@@ -130,20 +162,32 @@ def main(argv=None) -> int:
     p.add_argument("--wrist-cm", type=float, default=2.0)
     p.add_argument("--band-px", type=int, default=3)
     p.add_argument("--json", help="also write the results (a list, one entry per pair) to this file")
+    p.add_argument("--swap", action="store_true", help="instead: each surface with each texture field (swap())")
     a = p.parse_args(argv)
     if len(a.runs) % 2:
         p.error(f"runs come in pairs (A B), got {len(a.runs)}")
+    pairs = list(zip(a.runs[::2], a.runs[1::2]))
     rows = []
-    print("| subject | A | B | A − B | wrist | outline | inside | outside | mPSNR A / B | supersampled A / B |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for ra, rb in zip(a.runs[::2], a.runs[1::2]):
-        g = gap(ra, rb, supersample=a.supersample, wrist_cm=a.wrist_cm, band_px=a.band_px)
+    if a.swap:
+        print("| subject | surface | texture field | mPSNR | LPIPS |")
+        print("|---|---|---|---|---|")
+    else:
+        print("| subject | A | B | A − B | wrist | outline | inside | outside | mPSNR A / B | supersampled A / B |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+    for ra, rb in pairs:
+        if a.swap:
+            g = swap(ra, rb)
+            for k, c in g["cells"].items():
+                lp = "—" if c["lpips"] is None else f"{c['lpips']:.4f}"
+                print(f"| {Path(g['subject']).name} | {k[0]} | {k[1]} | {c['psnr_masked']:.2f} | {lp} |", flush=True)
+        else:
+            g = gap(ra, rb, supersample=a.supersample, wrist_cm=a.wrist_cm, band_px=a.band_px)
+            A, B = g["a"], g["b"]
+            ss = f"{A['psnr_masked_ss']:.2f} / {B['psnr_masked_ss']:.2f}" if "psnr_masked_ss" in A else "—"
+            print(f"| {Path(g['subject']).name} | {A['total']:.1f} | {B['total']:.1f} | {A['total'] - B['total']:+.1f} | "
+                  + " | ".join(f"{A[q]:.1f} / {B[q]:.1f}" for q in PARTS)
+                  + f" | {A['psnr_masked']:.2f} / {B['psnr_masked']:.2f} | {ss} |", flush=True)
         rows.append(g)
-        A, B = g["a"], g["b"]
-        ss = f"{A['psnr_masked_ss']:.2f} / {B['psnr_masked_ss']:.2f}" if "psnr_masked_ss" in A else "—"
-        print(f"| {Path(g['subject']).name} | {A['total']:.1f} | {B['total']:.1f} | {A['total'] - B['total']:+.1f} | "
-              + " | ".join(f"{A[q]:.1f} / {B[q]:.1f}" for q in PARTS)
-              + f" | {A['psnr_masked']:.2f} / {B['psnr_masked']:.2f} | {ss} |", flush=True)
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -67,3 +67,28 @@ def test_a_run_against_itself_and_bad_input(gap_mod, two_runs, tmp_path):
         gap_mod.gap(a, a, supersample=0)
     assert gap_mod.main([str(a), str(a), "--supersample", "1", "--json", str(tmp_path / "g.json")]) == 0
     assert (tmp_path / "g.json").is_file()
+
+
+def test_swap_surfaces_and_texture_fields(gap_mod, two_runs, tmp_path):
+    import json
+
+    from havefun.config import EvaluateConfig
+    from havefun.evaluate import evaluate
+
+    a, b = two_runs
+    cells = gap_mod.swap(a, b)["cells"]
+    assert set(cells) == {"AA", "AB", "BA", "BB"}
+    # a run's own surface with its own field is what the evaluation measures
+    for key, run in (("AA", a), ("BB", b)):
+        m = evaluate(EvaluateConfig(run_dir=str(run), out_dir=str(tmp_path / f"ev_{key}")))
+        assert cells[key]["psnr_masked"] == pytest.approx(m["psnr_masked"]["mean"], abs=1e-4)
+        if m["lpips"]["mean"] is not None:
+            assert cells[key]["lpips"] == pytest.approx(m["lpips"]["mean"], abs=1e-4)
+    # the swapped cells render other colours on the same surfaces (and the runs' own fields are given back)
+    assert cells["AB"]["psnr_masked"] != cells["AA"]["psnr_masked"] and cells["BA"]["psnr_masked"] != cells["BB"]["psnr_masked"]
+    assert gap_mod.swap(a, b)["cells"] == cells
+    # a run against itself: the four cells are one
+    same = gap_mod.swap(a, a)["cells"]
+    assert all(c == same["AA"] for c in same.values())
+    assert gap_mod.main([str(a), str(b), "--swap", "--json", str(tmp_path / "s.json")]) == 0
+    assert set(json.loads((tmp_path / "s.json").read_text())[0]["cells"]) == {"AA", "AB", "BA", "BB"}
