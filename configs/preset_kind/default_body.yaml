@@ -10,8 +10,12 @@
 # ~70x as much in its crop as in the view (the head's ~40x); at weight 1 they swell the forearms and hands into blobs.
 # Val LPIPS 0.058 / 0.038 / 0.036 -> 0.053 / 0.037 / 0.033 at 2 / 4 / 8 shots, masked PSNR +0.19 / +0.06 / -0.06 dB.
 # Real photos are preprocessed at 512² (docs/PHOTOS.md), so their crops carry detail the views do not: not measured.
+# Round 7 too: colours compared up to the estimated outline (rgb_band 0, was 1; the hand keeps 1, where 0 loses 0.08 dB):
+# on top of the crop weight, val masked PSNR 13.37 / 14.65 / 15.45 -> 13.42 / 14.82 / 15.51 dB, LPIPS 0.053 / 0.037 /
+# 0.033 -> 0.051 / 0.036 / 0.032 at 2 / 4 / 8 shots.
 loss:
   mask: 0.5
   sdf_residual: 10.0
   lap: 1.0
   crop_weight: 0.3
+  rgb_band: 0

@@ -145,7 +145,7 @@ class LossConfig:
     rgb_region: str = "subject"
     # nor within this many pixels of the estimated mask's outline (losses.mask_boundary_weight): there the
     # photo's pixel mixes the subject with the background, or is background where the mask spills over
-    rgb_band: int = 1  # val: masked PSNR hand +0.44 dB (with its SDF prior 10), body +0.53 (docs/RESULTS.md)
+    rgb_band: int = 1  # val (round 2): masked PSNR hand +0.44 dB, body +0.53; the CPU default's body 0 (round 7, docs/RESULTS.md)
 
 
 @dataclass
