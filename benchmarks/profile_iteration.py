@@ -161,6 +161,7 @@ def setup(cfg):
     import havefun.reconstruct as R
     from havefun.app import resolve_device
     from havefun.avatar import Avatar, AvatarConfig
+    from havefun.config import loss_for_views
     from havefun.losses import Perceptual
     from havefun.objective import Objective
 
@@ -177,8 +178,8 @@ def setup(cfg):
         groups.append({"params": list(pose_refine.parameters()), "lr": cfg.optim.lr_pose, "name": "pose"})
     opt = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=device.type in ("cpu", "cuda"))  # as havefun.reconstruct
     gen = torch.Generator(device="cpu").manual_seed(cfg.optim.seed)
-    objective = Objective(cfg.loss, avatar, tgt, crops=crops, pose_refine=pose_refine, perceptual=perceptual,
-                          iterations=cfg.optim.iterations, model=model, shape=shape[None])
+    objective = Objective(loss_for_views(cfg.loss, len(tgt["cameras"])), avatar, tgt, crops=crops, pose_refine=pose_refine,
+                          perceptual=perceptual, iterations=cfg.optim.iterations, model=model, shape=shape[None])
     return dict(avatar=avatar, perceptual=perceptual, opt=opt, gen=gen, objective=objective)
 
 

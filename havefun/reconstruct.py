@@ -46,7 +46,7 @@ from havefun.avatar import Avatar, AvatarConfig
 from havefun.body import BACKENDS, ModelFileError, load_model
 from havefun.checkpoint import (FINAL_ARTIFACTS, NOT_HASHED, RESUME_MODES, RUN_FILES, load_checkpoint, restore, resume_mode,
                                 run_fingerprint, save_checkpoint)
-from havefun.config import ReconstructConfig, model_kwargs, register_configs, validate_reconstruct
+from havefun.config import ReconstructConfig, loss_for_views, model_kwargs, register_configs, sdf_residual_for_shots, validate_reconstruct
 from havefun.data import DatasetError, load_subject
 from havefun.geometry import EmptySurfaceError
 from havefun.guidance.driver import SDSDriver
@@ -116,8 +116,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     gen = torch.Generator(device="cpu").manual_seed(cfg.optim.seed)
     guidance = _make_guidance(cfg, tgt, device)
     iters = cfg.optim.iterations
-    objective = Objective(cfg.loss, avatar, tgt, crops=crops, pose_refine=pose_refine, perceptual=perceptual, iterations=iters,
-                          model=model, shape=shape[None])
+    objective = Objective(loss_for_views(cfg.loss, len(tgt["cameras"])), avatar, tgt, crops=crops, pose_refine=pose_refine,
+                          perceptual=perceptual, iterations=iters, model=model, shape=shape[None])
 
     log_rows: list[dict] = []
     start = 0
@@ -243,6 +243,7 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
         "perceptual": perceptual.describe(),
         "guidance": cfg.guidance.backend,
         "lambda_sds": guidance.lambda_sds if guidance is not None else 0.0,
+        "sdf_residual": sdf_residual_for_shots(cfg.loss, len(tgt["cameras"])),
         "device": str(device),
         "seconds": time.time() - t_start,
         "mesh": mesh_stats,

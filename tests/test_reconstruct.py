@@ -88,6 +88,36 @@ def test_sdf_residual_band_and_unseen_prior(hand_subject, tmp_path):
     assert "sdf_residual" in (run / "losses.csv").read_text().splitlines()[0]
 
 
+def test_sdf_residual_shot_factors(hand_subject, tmp_path):
+    """loss.sdf_residual_shot_factors: the prior's weight times the factor at the run's number of views (at 2, 4
+    and 8 exactly, log-log between, the ends' beyond), recorded in meta.json and used by the objective; a bad
+    list is a config error naming the key."""
+    import csv
+    import math
+
+    from havefun.config import LossConfig, loss_for_views, sdf_residual_for_shots, validate_reconstruct
+
+    loss = LossConfig(sdf_residual=10.0, sdf_residual_shot_factors=[5.0, 0.3, 0.3])
+    assert sdf_residual_for_shots(LossConfig(sdf_residual=10.0), 2) == 10.0  # no factors: sdf_residual at every count
+    assert [sdf_residual_for_shots(loss, n) for n in (1, 2, 4, 6, 8)] == pytest.approx([50.0, 50.0, 3.0, 3.0, 3.0])
+    w3 = sdf_residual_for_shots(loss, 3)  # log-log between (2, 50) and (4, 3)
+    assert w3 == pytest.approx(10 * math.exp(math.log(5) + (math.log(0.3) - math.log(5)) * math.log(1.5) / math.log(2)))
+    assert sdf_residual_for_shots(LossConfig(sdf_residual=0.0, sdf_residual_shot_factors=[5.0, 0.3, 0.3]), 2) == 0.0
+    resolved = loss_for_views(loss, 3)
+    assert resolved.sdf_residual == w3 and resolved.sdf_residual_shot_factors == [] and loss.sdf_residual == 10.0
+
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=2", "optim.log_every=1",
+                           "loss.sdf_residual=2", "loss.sdf_residual_shot_factors=[3.5,1,0.5]"))
+    assert json.loads((run / "meta.json").read_text())["sdf_residual"] == 7.0  # the subject's 2 views: 2 × 3.5
+    plain = reconstruct(_cfg(hand_subject, tmp_path / "plain", "optim.iterations=2", "optim.log_every=1", "loss.sdf_residual=2"))
+    # step 1: the SDF after one step is the same in both (the residual and its gradient are 0 at step 0)
+    second = [float(list(csv.DictReader((r / "losses.csv").open()))[1]["sdf_residual"]) for r in (run, plain)]
+    assert second[1] > 0 and second[0] == pytest.approx(3.5 * second[1], rel=1e-4)
+    for bad in ("[2,1]", "[1,0,1]"):
+        with pytest.raises(ValueError, match=r"loss.sdf_residual_shot_factors must be empty or three factors > 0 \(at 2, 4, 8 views"):
+            validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", f"loss.sdf_residual_shot_factors={bad}"))
+
+
 def test_lr_deform_zero_keeps_the_displacement_at_zero(hand_subject, tmp_path):
     """optim.lr_deform=0 (the CPU default's hand): the grid displacement is not trained and stays zero,
     while the SDF moves; a negative rate is a config error naming the key."""

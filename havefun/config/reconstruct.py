@@ -3,8 +3,9 @@ and the parametric-model choice they share (:class:`ModelOptions`). See :mod:`ha
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Optional
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, List, Optional
 
 from omegaconf import MISSING
 
@@ -25,6 +26,8 @@ __all__ = [
     "AnimateConfig",
     "GenerateConfig",
     "validate_reconstruct",
+    "sdf_residual_for_shots",
+    "loss_for_views",
 ]
 
 
@@ -116,6 +119,10 @@ class LossConfig:
     # mean squared SDF residual over the template's SDF, in grid cells (hand: 1, configs/subject/hand.yaml:
     # on val one component instead of 4.7, LPIPS 0.132 -> 0.128, masked PSNR -0.15 dB; docs/RESULTS.md)
     sdf_residual: float = 0.0
+    # sdf_residual × these factors at 2, 4 and 8 training views (three values; between them interpolated in log(views)
+    # and log(factor), below 2 the 2's, above 8 the 8's: sdf_residual_for_shots); empty = × 1 at every count. Fewer
+    # photos pin down less of the surface (the CPU default's body, chosen on val: docs/RESULTS.md, round 8)
+    sdf_residual_shot_factors: List[float] = field(default_factory=list)
     # × this on the grid vertices whose nearest template triangle no training view sees (the
     # surface stays at the template where no photo constrains it; hand: 10)
     sdf_unseen_weight: float = 1.0
@@ -319,6 +326,10 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"loss.tex_carry_cos must be in [0, 1), got {cfg.loss.tex_carry_cos}")
     if cfg.loss.tex_carry_points < 1:
         problems.append(f"loss.tex_carry_points must be >= 1, got {cfg.loss.tex_carry_points}")
+    factors = list(cfg.loss.sdf_residual_shot_factors)
+    if factors and (len(factors) != len(SHOT_FACTOR_VIEWS) or not all(f > 0 for f in factors)):
+        problems.append(f"loss.sdf_residual_shot_factors must be empty or three factors > 0 (at {', '.join(map(str, SHOT_FACTOR_VIEWS))} "
+                        f"views; no prior: loss.sdf_residual=0), got {factors}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
         problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
     if cfg.loss.perceptual_kind not in ("lpips_vgg", "lpips_alex", "ssim"):
@@ -339,3 +350,35 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"device must be auto, cpu, cuda or cuda:N, got {cfg.device!r}")
     if problems:
         raise ValueError("invalid reconstruction config:\n  " + "\n  ".join(problems))
+
+
+#: the numbers of training views that ``loss.sdf_residual_shot_factors`` gives factors at (the paper's shots)
+SHOT_FACTOR_VIEWS = (2, 4, 8)
+
+
+def sdf_residual_for_shots(loss: LossConfig, shots: int) -> float:
+    """The SDF residual prior's weight for ``shots`` training views: ``loss.sdf_residual`` times
+    ``loss.sdf_residual_shot_factors``' factor at ``shots`` (1 when the list is empty). The factors are given at
+    :data:`SHOT_FACTOR_VIEWS` (2, 4, 8 views); between two of them the factor is interpolated linearly in log(views)
+    and log(factor) (so ``[5, 0.3, 0.3]`` gives 0.96 at 3 views), below 2 and above 8 it is the end's."""
+    w = float(loss.sdf_residual)
+    factors = [float(f) for f in loss.sdf_residual_shot_factors]
+    if not factors:
+        return w
+    n = int(shots)
+    table = list(zip(SHOT_FACTOR_VIEWS, factors))
+    if n <= table[0][0]:
+        return w * table[0][1]
+    for (n0, f0), (n1, f1) in zip(table, table[1:]):
+        if n == n1:
+            return w * f1
+        if n < n1:
+            t = (math.log(n) - math.log(n0)) / (math.log(n1) - math.log(n0))
+            return w * math.exp((1 - t) * math.log(f0) + t * math.log(f1))
+    return w * table[-1][1]
+
+
+def loss_for_views(loss: LossConfig, views: int) -> LossConfig:
+    """``loss`` with the weights that depend on the number of training views resolved for ``views`` of them
+    (``sdf_residual`` times its factor, :func:`sdf_residual_for_shots`); a copy, ``loss`` is unchanged."""
+    return replace(loss, sdf_residual=sdf_residual_for_shots(loss, views), sdf_residual_shot_factors=[])
