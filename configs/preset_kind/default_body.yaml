@@ -13,14 +13,13 @@
 # Round 7 too: colours compared up to the estimated outline (rgb_band 0, was 1; the hand keeps 1, where 0 loses 0.08 dB):
 # on top of the crop weight, val masked PSNR 13.37 / 14.65 / 15.45 -> 13.42 / 14.82 / 15.51 dB, LPIPS 0.053 / 0.037 /
 # 0.033 -> 0.051 / 0.036 / 0.032 at 2 / 4 / 8 shots.
-# Round 8 ("The SDF prior by the number of photos"): the SDF residual prior × 10 / 1 / 0.1 at 2 / 4 / 8 views (100 / 10 /
-# 1; log-log between). On val, two seeds: 2 views LPIPS 0.0505 -> 0.0427 (the template's 0.0405), masked PSNR 13.49 ->
-# 13.27 dB; 8 views 15.51 -> 17.07 dB, LPIPS 0.0319 -> 0.0315, Chamfer 0.90 -> 0.81 cm; 4 views as before (× 0.3 gains
-# 0.5 dB masked PSNR there but loses 0.001 LPIPS, which HaveFun only ties with the template).
+# Round 8 ("The SDF prior by the number of photos"): the SDF residual prior x 10 at 2 views (100; x 1 from 4 views on,
+# log-log between: 26 at 3). On six val bodies at 2 views: LPIPS 0.0476 -> 0.0411 (the template's 0.0359), masked PSNR
+# 14.37 -> 14.35 dB, Chamfer 1.02 -> 1.00 cm. A weaker prior at 8 views (x 0.3, x 0.1) gains masked PSNR but loses LPIPS.
 loss:
   mask: 0.5
   sdf_residual: 10.0
-  sdf_residual_shot_factors: [10.0, 1.0, 0.1]
+  sdf_residual_shot_factors: [10.0, 1.0, 1.0]
   lap: 1.0
   crop_weight: 0.3
   rgb_band: 0
