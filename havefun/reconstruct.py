@@ -46,7 +46,8 @@ from havefun.avatar import Avatar, AvatarConfig
 from havefun.body import BACKENDS, ModelFileError, load_model
 from havefun.checkpoint import (FINAL_ARTIFACTS, NOT_HASHED, RESUME_MODES, RUN_FILES, load_checkpoint, restore, resume_mode,
                                 run_fingerprint, save_checkpoint)
-from havefun.config import ReconstructConfig, loss_for_views, model_kwargs, register_configs, sdf_residual_for_shots, validate_reconstruct
+from havefun.config import (ReconstructConfig, crop_weight_for_shots, loss_for_views, model_kwargs, register_configs, sdf_residual_for_shots,
+                            validate_reconstruct)
 from havefun.data import DatasetError, load_subject
 from havefun.geometry import EmptySurfaceError
 from havefun.guidance.driver import SDSDriver
@@ -244,6 +245,7 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
         "guidance": cfg.guidance.backend,
         "lambda_sds": guidance.lambda_sds if guidance is not None else 0.0,
         "sdf_residual": sdf_residual_for_shots(cfg.loss, len(tgt["cameras"])),
+        "crop_weight": crop_weight_for_shots(cfg.loss, len(tgt["cameras"])) if cfg.kind == "body" and cfg.loss.crops else None,
         "device": str(device),
         "seconds": time.time() - t_start,
         "mesh": mesh_stats,

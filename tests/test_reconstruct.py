@@ -108,7 +108,8 @@ def test_sdf_residual_shot_factors(hand_subject, tmp_path):
 
     run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=2", "optim.log_every=1",
                            "loss.sdf_residual=2", "loss.sdf_residual_shot_factors=[3.5,1,0.5]"))
-    assert json.loads((run / "meta.json").read_text())["sdf_residual"] == 7.0  # the subject's 2 views: 2 × 3.5
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["sdf_residual"] == 7.0 and meta["crop_weight"] is None  # the subject's 2 views: 2 × 3.5; a hand: no crops
     plain = reconstruct(_cfg(hand_subject, tmp_path / "plain", "optim.iterations=2", "optim.log_every=1", "loss.sdf_residual=2"))
     # step 1: the SDF after one step is the same in both (the residual and its gradient are 0 at step 0)
     second = [float(list(csv.DictReader((r / "losses.csv").open()))[1]["sdf_residual"]) for r in (run, plain)]
@@ -172,9 +173,33 @@ def test_baselines_run(method, hand_subject, tmp_path):
 
 
 def test_body_with_crops(body_subject, tmp_path):
+    """The body's head and hand crops; loss.crop_weight_shot_factors: the crops' weight times the factor at the run's
+    number of views (the same interpolation as the SDF prior's), recorded in meta.json and used by the objective."""
+    import csv
+    import math
+
+    from havefun.config import LossConfig, crop_weight_for_shots, loss_for_views, validate_reconstruct
+
     run = reconstruct(_cfg(body_subject, tmp_path / "b", "optim.iterations=2", kind="body"))
     header = (run / "losses.csv").read_text().splitlines()[0]
     assert "crop_rgb" in header and "normal" in header and "depth" in header
+    assert json.loads((run / "meta.json").read_text())["crop_weight"] == 1.0  # the test preset's, no factors
+
+    loss = LossConfig(crop_weight=0.3, crop_weight_shot_factors=[1 / 3, 1.0, 1.0])
+    assert [crop_weight_for_shots(loss, n) for n in (1, 2, 4, 8)] == pytest.approx([0.1, 0.1, 0.3, 0.3])
+    assert crop_weight_for_shots(loss, 3) == pytest.approx(0.3 * (1 / 3) ** (1 - math.log2(1.5)))
+    resolved = loss_for_views(loss, 2)
+    assert resolved.crop_weight == pytest.approx(0.1) and resolved.crop_weight_shot_factors == [] and loss.crop_weight == 0.3
+
+    # the subject's 2 views: 0.5 × 0.4 = the plain run's 0.2, so the logged crop terms agree (the other terms too)
+    f = reconstruct(_cfg(body_subject, tmp_path / "f", "optim.iterations=1", "optim.log_every=1", "loss.crop_weight=0.5",
+                         "loss.crop_weight_shot_factors=[0.4,1,1]", kind="body"))
+    p = reconstruct(_cfg(body_subject, tmp_path / "p", "optim.iterations=1", "optim.log_every=1", "loss.crop_weight=0.2", kind="body"))
+    assert json.loads((f / "meta.json").read_text())["crop_weight"] == pytest.approx(0.2)
+    rows = [list(csv.DictReader((r / "losses.csv").open()))[0] for r in (f, p)]
+    assert float(rows[1]["crop_rgb"]) > 0 and float(rows[0]["crop_rgb"]) == pytest.approx(float(rows[1]["crop_rgb"]), rel=1e-5)
+    with pytest.raises(ValueError, match=r"loss.crop_weight_shot_factors must be empty or three factors > 0 \(at 2, 4, 8 views"):
+        validate_reconstruct(_cfg(body_subject, tmp_path / "bad", "loss.crop_weight_shot_factors=[1,-1,1]", kind="body"))
 
 
 def test_resume_matches_unbroken_run(hand_subject, tmp_path):

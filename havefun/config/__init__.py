@@ -48,8 +48,8 @@ SCHEMAS: dict[str, tuple[str, str]] = {
 _EXPORTS = {
     "havefun.config.reconstruct": ("ModelOptions", "model_kwargs", "check_model_choice", "DataConfig", "ModelConfig", "LossConfig",
                                    "OptimConfig", "ReconstructConfig", "EvaluateConfig", "AnimateConfig", "GenerateConfig",
-                                   "validate_reconstruct", "sdf_residual_for_shots", "loss_for_views", "TextureConfig", "GuidanceConfig",
-                                   "RepresentationConfig"),
+                                   "validate_reconstruct", "sdf_residual_for_shots", "crop_weight_for_shots", "shot_factor",
+                                   "loss_for_views", "TextureConfig", "GuidanceConfig", "RepresentationConfig"),
     "havefun.config.photos": ("PreprocessAppConfig", "FitAppConfig", "library_config"),
     "havefun.config.tables": ("TablesConfig",),
     "havefun.config.prior": ("TrainPriorAppConfig",),

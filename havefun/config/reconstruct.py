@@ -143,6 +143,9 @@ class LossConfig:
     crops: bool = True  # extra head and hand renders for the body (paper: 256²)
     crop_resolution: int = 256
     crop_weight: float = 1.0
+    # crop_weight × these factors at 2, 4 and 8 training views, as sdf_residual_shot_factors (crop_weight_for_shots);
+    # empty = × 1 at every count (the CPU default's body: lighter crops at 2 photos, docs/RESULTS.md, round 9)
+    crop_weight_shot_factors: List[float] = field(default_factory=list)
     # where the texture terms (rgb, perceptual) compare colours: "image" (every pixel, the paper's
     # formulation) or "subject" (outside the true mask the render is replaced by the truth, so the
     # colour field is never pushed towards the background where the surface overshoots the
@@ -326,10 +329,11 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         problems.append(f"loss.tex_carry_cos must be in [0, 1), got {cfg.loss.tex_carry_cos}")
     if cfg.loss.tex_carry_points < 1:
         problems.append(f"loss.tex_carry_points must be >= 1, got {cfg.loss.tex_carry_points}")
-    factors = list(cfg.loss.sdf_residual_shot_factors)
-    if factors and (len(factors) != len(SHOT_FACTOR_VIEWS) or not all(f > 0 for f in factors)):
-        problems.append(f"loss.sdf_residual_shot_factors must be empty or three factors > 0 (at {', '.join(map(str, SHOT_FACTOR_VIEWS))} "
-                        f"views; no prior: loss.sdf_residual=0), got {factors}")
+    for name, off in (("sdf_residual", "no prior: loss.sdf_residual=0"), ("crop_weight", "no crops: loss.crops=false")):
+        factors = list(getattr(cfg.loss, f"{name}_shot_factors"))
+        if factors and (len(factors) != len(SHOT_FACTOR_VIEWS) or not all(f > 0 for f in factors)):
+            problems.append(f"loss.{name}_shot_factors must be empty or three factors > 0 (at "
+                            f"{', '.join(map(str, SHOT_FACTOR_VIEWS))} views; {off}), got {factors}")
     if cfg.loss.lambda_sds is not None and cfg.loss.lambda_sds < 0:
         problems.append(f"loss.lambda_sds must be >= 0 or null, got {cfg.loss.lambda_sds}")
     if cfg.loss.perceptual_kind not in ("lpips_vgg", "lpips_alex", "ssim"):
@@ -352,33 +356,45 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
         raise ValueError("invalid reconstruction config:\n  " + "\n  ".join(problems))
 
 
-#: the numbers of training views that ``loss.sdf_residual_shot_factors`` gives factors at (the paper's shots)
+#: the numbers of training views that the ``loss.*_shot_factors`` lists give factors at (the paper's shots)
 SHOT_FACTOR_VIEWS = (2, 4, 8)
+
+
+def shot_factor(factors, shots: int) -> float:
+    """The factor for ``shots`` training views from ``factors`` given at :data:`SHOT_FACTOR_VIEWS` (2, 4, 8 views):
+    between two of them interpolated linearly in log(views) and log(factor) (so ``[5, 0.3, 0.3]`` gives 0.96 at 3
+    views), below 2 and above 8 the end's; 1 when ``factors`` is empty."""
+    factors = [float(f) for f in factors]
+    if not factors:
+        return 1.0
+    n = int(shots)
+    table = list(zip(SHOT_FACTOR_VIEWS, factors))
+    if n <= table[0][0]:
+        return table[0][1]
+    for (n0, f0), (n1, f1) in zip(table, table[1:]):
+        if n == n1:
+            return f1
+        if n < n1:
+            t = (math.log(n) - math.log(n0)) / (math.log(n1) - math.log(n0))
+            return math.exp((1 - t) * math.log(f0) + t * math.log(f1))
+    return table[-1][1]
 
 
 def sdf_residual_for_shots(loss: LossConfig, shots: int) -> float:
     """The SDF residual prior's weight for ``shots`` training views: ``loss.sdf_residual`` times
-    ``loss.sdf_residual_shot_factors``' factor at ``shots`` (1 when the list is empty). The factors are given at
-    :data:`SHOT_FACTOR_VIEWS` (2, 4, 8 views); between two of them the factor is interpolated linearly in log(views)
-    and log(factor) (so ``[5, 0.3, 0.3]`` gives 0.96 at 3 views), below 2 and above 8 it is the end's."""
-    w = float(loss.sdf_residual)
-    factors = [float(f) for f in loss.sdf_residual_shot_factors]
-    if not factors:
-        return w
-    n = int(shots)
-    table = list(zip(SHOT_FACTOR_VIEWS, factors))
-    if n <= table[0][0]:
-        return w * table[0][1]
-    for (n0, f0), (n1, f1) in zip(table, table[1:]):
-        if n == n1:
-            return w * f1
-        if n < n1:
-            t = (math.log(n) - math.log(n0)) / (math.log(n1) - math.log(n0))
-            return w * math.exp((1 - t) * math.log(f0) + t * math.log(f1))
-    return w * table[-1][1]
+    ``loss.sdf_residual_shot_factors``' factor at ``shots`` (:func:`shot_factor`)."""
+    return float(loss.sdf_residual) * shot_factor(loss.sdf_residual_shot_factors, shots)
+
+
+def crop_weight_for_shots(loss: LossConfig, shots: int) -> float:
+    """The head and hand crops' weight for ``shots`` training views: ``loss.crop_weight`` times
+    ``loss.crop_weight_shot_factors``' factor at ``shots`` (:func:`shot_factor`)."""
+    return float(loss.crop_weight) * shot_factor(loss.crop_weight_shot_factors, shots)
 
 
 def loss_for_views(loss: LossConfig, views: int) -> LossConfig:
     """``loss`` with the weights that depend on the number of training views resolved for ``views`` of them
-    (``sdf_residual`` times its factor, :func:`sdf_residual_for_shots`); a copy, ``loss`` is unchanged."""
-    return replace(loss, sdf_residual=sdf_residual_for_shots(loss, views), sdf_residual_shot_factors=[])
+    (``sdf_residual`` and ``crop_weight`` times their factors: :func:`sdf_residual_for_shots`,
+    :func:`crop_weight_for_shots`); a copy, ``loss`` is unchanged."""
+    return replace(loss, sdf_residual=sdf_residual_for_shots(loss, views), sdf_residual_shot_factors=[],
+                   crop_weight=crop_weight_for_shots(loss, views), crop_weight_shot_factors=[])
