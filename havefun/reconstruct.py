@@ -46,8 +46,7 @@ from havefun.avatar import Avatar, AvatarConfig
 from havefun.body import BACKENDS, ModelFileError, load_model
 from havefun.checkpoint import (FINAL_ARTIFACTS, NOT_HASHED, RESUME_MODES, RUN_FILES, load_checkpoint, restore, resume_mode,
                                 run_fingerprint, save_checkpoint)
-from havefun.config import (ReconstructConfig, crop_weight_for_shots, loss_for_views, model_kwargs, register_configs, sdf_residual_for_shots,
-                            validate_reconstruct)
+from havefun.config import ReconstructConfig, loss_for_views, model_kwargs, register_configs, validate_reconstruct
 from havefun.data import DatasetError, load_subject
 from havefun.geometry import EmptySurfaceError
 from havefun.guidance.driver import SDSDriver
@@ -181,8 +180,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
     if cfg.stop_after is not None and step < iters:
         return run_dir  # stopped as if killed: leave the checkpoint, no final artifacts
 
-    _write_results(run_dir, cfg, avatar, model, tgt, log_rows, pose_refine=pose_refine, perceptual=perceptual, guidance=guidance,
-                   device=device, t_start=t_start, fingerprint=fingerprint, shape_refinement=shape_info)
+    _write_results(run_dir, cfg, avatar, model, tgt, log_rows, objective=objective, pose_refine=pose_refine, perceptual=perceptual,
+                   guidance=guidance, device=device, t_start=t_start, fingerprint=fingerprint, shape_refinement=shape_info)
     return run_dir
 
 
@@ -221,7 +220,7 @@ def _make_pose_refinement(cfg: ReconstructConfig, model, shape: torch.Tensor, tg
     return PoseRefinement(tgt["pose"].shape[0], tgt["pose"].shape[1], 0.1 * size, device=device)
 
 
-def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: dict, log_rows: list[dict], *, pose_refine, perceptual,
+def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: dict, log_rows: list[dict], *, objective, pose_refine, perceptual,
                    guidance, device, t_start: float, fingerprint: dict, shape_refinement: dict | None = None) -> None:
     """The final artifacts: ``avatar.pt``, ``losses.csv``, ``renders/`` and ``meta.json`` (written last)."""
     avatar.save(run_dir / "avatar.pt")
@@ -244,8 +243,9 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
         "perceptual": perceptual.describe(),
         "guidance": cfg.guidance.backend,
         "lambda_sds": guidance.lambda_sds if guidance is not None else 0.0,
-        "sdf_residual": sdf_residual_for_shots(cfg.loss, len(tgt["cameras"])),
-        "crop_weight": crop_weight_for_shots(cfg.loss, len(tgt["cameras"])) if cfg.kind == "body" and cfg.loss.crops else None,
+        # the weights the objective used, resolved for the number of views (config.loss_for_views)
+        "sdf_residual": objective.lw.sdf_residual,
+        "crop_weight": objective.lw.crop_weight if objective.crops is not None else None,
         "device": str(device),
         "seconds": time.time() - t_start,
         "mesh": mesh_stats,

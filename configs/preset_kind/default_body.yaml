@@ -16,7 +16,7 @@
 # Round 8 ("The SDF prior by the number of photos"): the SDF residual prior x 10 at 2 views (100; x 1 from 4 views on,
 # log-log between: 26 at 3). On six val bodies at 2 views: LPIPS 0.0476 -> 0.0411 (the template's 0.0359), masked PSNR
 # 14.37 -> 14.35 dB, Chamfer 1.02 -> 1.00 cm. A weaker prior at 8 views (x 0.3, x 0.1) gains masked PSNR but loses LPIPS.
-# Round 9 ("The hand's SDF prior by the number of photos, and the body's 2-shot surface"): the crops at 0.1 at 2 views
+# Round 9 ("The hand's SDF prior by the number of photos, and the body's crops at 2 photos"): the crops at 0.1 at 2 views
 # (x 1/3; 0.3 from 4 views on, where round 7 found 0.1 worse; log-log between: 0.19 at 3). On six val bodies at 2 views,
 # two seeds: LPIPS 0.0408 -> 0.0394 (better on 11 of 12 subject runs; the template's 0.0364), masked PSNR level.
 loss:

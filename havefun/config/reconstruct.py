@@ -26,7 +26,9 @@ __all__ = [
     "AnimateConfig",
     "GenerateConfig",
     "validate_reconstruct",
+    "shot_factor",
     "sdf_residual_for_shots",
+    "crop_weight_for_shots",
     "loss_for_views",
 ]
 
