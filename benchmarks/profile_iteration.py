@@ -191,7 +191,7 @@ def iteration(cfg, s, step: int, iters: int) -> None:
     objective.iterations = iters  # sdf_reg's decay over the profiled run
     with section("iteration (rest: Python, glue)"):
         with section("extract (rest)"):
-            mesh = avatar.extract(where=f"iteration {step}")
+            mesh = avatar.extract(where=f"iteration {step}", training=True)
         terms = objective(mesh, step, s["gen"])
         with section("loss: sum + isfinite"):
             total = sum(terms.values())

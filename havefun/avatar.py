@@ -69,6 +69,11 @@ class RepresentationConfig:
     # steps of the initial fit of the DMTet's SDF to the template (DMTet.fit_to_mesh_: the extracted
     # surface starts on the template instead of inside it, by its chords); 0 = the signed distance as is
     init_fit_steps: int = 20
+    # the outputs' surface (the final mesh, its statistics, renders, evaluation, exports) with the SDF's enclosed
+    # voids counted inside (havefun.geometry.voids): a surface that swells over a concave part of the template can
+    # close off a pocket, extracted as a second closed shell inside the first (val body: 2 components on 2 of 6
+    # subjects at 2 shots). Nothing a camera sees changes; the training loop's extractions skip it (its cost).
+    fill_voids: bool = True
     texture: TextureConfig = field(default_factory=TextureConfig)
 
 
@@ -153,13 +158,16 @@ class Avatar(nn.Module):
     def geometry_parameters(self) -> list[nn.Parameter]:
         return [] if self.dmtet is None else [self.dmtet.sdf, self.dmtet.deform] + ([self.offset] if self.offset is not None else [])
 
-    def extract(self, where: str = "Avatar.extract()") -> DrivableMesh:
-        """The current canonical mesh and its skinning (Eq. 6–7). Raises EmptySurfaceError."""
+    def extract(self, where: str = "Avatar.extract()", *, training: bool = False) -> DrivableMesh:
+        """The current canonical mesh and its skinning (Eq. 6–7). Raises EmptySurfaceError.
+
+        ``training``: the training loop's extraction, without the enclosed voids' fill
+        (:attr:`RepresentationConfig.fill_voids`), which changes no rendered pixel."""
         model = self.model
         expr_dirs = model.expr_dirs if model.num_expr > 0 else None
         if self.dmtet is None:
             return DrivableMesh(self.template_verts, self.template_faces, model.skin_weights, expr_dirs)
-        mesh = require_nonempty(self._cut(self.dmtet()), where=where)
+        mesh = require_nonempty(self._cut(self.dmtet(fill_voids=self.cfg.fill_voids and not training)), where=where)
         W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.surface, self.surface_weights, self.surface_expr)
         verts = mesh.verts if self.offset is None else mesh.verts + self.offset
         return DrivableMesh(verts, mesh.faces, W, E)

@@ -137,7 +137,7 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
         if cfg.stop_after is not None and step >= cfg.stop_after:
             break
         try:
-            mesh = avatar.extract(where=f"iteration {step}")
+            mesh = avatar.extract(where=f"iteration {step}", training=True)
         except EmptySurfaceError as e:
             raise ReconstructionError(f"the surface vanished at iteration {step} ({e}); last good checkpoint: {ckpt_path if last_good else 'none'}") from e
         terms = objective(mesh, step, gen)

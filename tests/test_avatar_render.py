@@ -106,3 +106,33 @@ def test_from_state_loads_the_geometry_without_recomputing_the_template_sdf(monk
     pose = torch.zeros(model.num_joints, 3)
     a, b = avatar.render(cams, pose), back.render(cams, pose)
     assert torch.equal(a.rgb, b.rgb) and torch.equal(a.mask, b.mask)
+
+
+def test_enclosed_voids_are_filled_in_the_outputs_and_change_no_pixel():
+    """A pocket of outside grid vertices inside the surface (model.fill_voids): the training loop's extraction
+    carries its wall as a second shell, the outputs' extraction does not, and every view renders the same."""
+    from havefun.geometry.meshstats import mesh_topology
+
+    model = load_model("body")
+    torch.manual_seed(0)
+    avatar = Avatar(model, torch.zeros(model.num_shape), AvatarConfig(grid="24", texture=TextureConfig(log2_hashmap_size=12, max_res=64)))
+    dm = avatar.dmtet
+    with torch.no_grad():
+        deep = int(torch.argmin(dm.sdf))  # the grid vertex deepest inside (the trunk)
+        assert float(dm.sdf[deep]) < -1.5 * dm.cell_size
+        dm.sdf[deep] = 0.5 * dm.cell_size
+    assert int(dm.enclosed_voids().sum()) == 1
+    trained, out = avatar.extract(training=True), avatar.extract()
+    assert mesh_topology(trained.verts, trained.faces)["components"] == mesh_topology(out.verts, out.faces)["components"] + 1
+    assert out.faces.shape[0] < trained.faces.shape[0]
+    cams = Cameras.cat([cameras_from_spherical(90.0 * k, 10.0, 2.5, fov_y_deg=40.0, width=64, height=64) for k in range(4)])
+    pose = torch.zeros(4, model.num_joints, 3)
+    with torch.no_grad():
+        a = avatar.render(cams, pose, mesh=trained)
+        b = avatar.render(cams, pose, mesh=out)
+    assert float(b.mask.sum()) > 100
+    for x, y in ((a.rgb, b.rgb), (a.mask, b.mask), (a.normal, b.normal)):
+        torch.testing.assert_close(x, y, rtol=0, atol=1e-6)
+    # off: the outputs keep the pocket's wall
+    avatar.cfg.fill_voids = False
+    assert avatar.extract().faces.shape[0] == trained.faces.shape[0]

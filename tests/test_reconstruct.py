@@ -238,12 +238,12 @@ def test_empty_surface_guard(hand_subject, tmp_path, monkeypatch):
     real = DMTet.forward
     calls = {"n": 0}
 
-    def vanish(self):
+    def vanish(self, fill_voids=False):
         calls["n"] += 1
         if calls["n"] > 4:
             with torch.no_grad():
                 self.sdf.fill_(1.0)  # everything outside: nothing to extract
-        return real(self)
+        return real(self, fill_voids)
 
     monkeypatch.setattr(DMTet, "forward", vanish)
     with pytest.raises(ReconstructionError, match="surface vanished at iteration 4"):

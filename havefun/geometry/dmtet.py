@@ -21,6 +21,7 @@ import torch
 from . import _dmtet_ref, _dmtet_wp
 from ._dmtet_ref import BASE_TET_EDGES, NUM_TRIANGLES, TRIANGLE_TABLE, marching_tets_ref
 from .tetgrid import TetGrid, box_grid, fit_grid, tet_grid
+from .voids import enclosed_outside, grid_boundary
 
 __all__ = [
     "SurfaceMesh",
@@ -177,6 +178,8 @@ class DMTet(torch.nn.Module):
         # from, for training; not saved (zero in an avatar loaded by Avatar.from_state, which skips
         # the template's signed distance)
         self.register_buffer("sdf_init", torch.zeros(grid.num_verts, device=grid.device), persistent=False)
+        # the grid's boundary vertices: an outside region that reaches none of them is an enclosed void
+        self.register_buffer("boundary", grid_boundary(self.grid_verts), persistent=False)
 
     @classmethod
     def from_mesh(
@@ -305,9 +308,24 @@ class DMTet(torch.nn.Module):
         """float32 ``[Nv, 3]``: ``grid_verts + max_disp * tanh(deform)``."""
         return self.grid_verts + self.max_disp * torch.tanh(self.deform)
 
-    def forward(self) -> SurfaceMesh:
-        """Extract the current surface (:func:`marching_tets` of the displaced grid and the SDF)."""
-        return marching_tets(self.deformed_verts(), self.sdf, self.grid, backend=self.backend)
+    def enclosed_voids(self) -> torch.Tensor:
+        """bool ``[Nv]``: the grid vertices of the current SDF's enclosed voids
+        (:func:`havefun.geometry.voids.enclosed_outside`)."""
+        return enclosed_outside(self.sdf.detach(), self.edges, self.boundary)
+
+    def forward(self, fill_voids: bool = False) -> SurfaceMesh:
+        """Extract the current surface (:func:`marching_tets` of the displaced grid and the SDF).
+
+        ``fill_voids``: count the SDF's enclosed voids (:meth:`enclosed_voids`) inside, so the surface has
+        no closed shell inside another. What any camera sees is unchanged (a void is hidden behind the
+        surface around it); the cost is a connected-components pass over the grid (~0.1-0.2 s on the CPU
+        default's grids), so the training loop's extractions skip it."""
+        sdf = self.sdf
+        if fill_voids:
+            void = self.enclosed_voids()
+            if bool(void.any()):
+                sdf = sdf.masked_fill(void, -self.cell_size)
+        return marching_tets(self.deformed_verts(), sdf, self.grid, backend=self.backend)
 
     def extra_repr(self) -> str:
         return f"res={tuple(self.res)}, verts={self.grid_verts.shape[0]}, tets={self.tets.shape[0]}, cell_size={self.cell_size:.4g}, max_disp={self.max_disp:.4g}"

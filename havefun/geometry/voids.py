@@ -1,0 +1,75 @@
+"""Enclosed voids of a tet grid's SDF: outside vertices that no path of outside vertices joins to the grid's boundary.
+
+Where a trained surface swells over a concave part of the template (the body's chin over its neck: val
+``body_val_002`` at 2 shots), the region between the two can close off: a pocket of *outside* grid vertices
+enclosed by the surface. Marching tets then extracts the pocket's walls as a second closed shell, inside the
+first, which no view can see but every mesh statistic counts (two components) and every export carries.
+:func:`enclosed_outside` finds those vertices; :class:`havefun.geometry.DMTet` extracts its surface with them
+counted inside (``fill_voids``), which leaves everything a camera sees unchanged.
+
+Connectivity is along the grid's edges: two outside vertices of one tet share one of its six edges, so the
+components of the outside vertices are exactly the outside regions marching tets separates.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["enclosed_outside", "grid_boundary"]
+
+
+def grid_boundary(verts_nx3: torch.Tensor, rel_tol: float = 1e-6) -> torch.Tensor:
+    """bool ``[N]``: the vertices of a box-shaped grid (``verts_nx3`` float ``[N, 3]``, undisplaced) on its
+    bounding box's faces."""
+    if not isinstance(verts_nx3, torch.Tensor) or verts_nx3.ndim != 2 or verts_nx3.shape[1] != 3:
+        raise ValueError(f"grid_boundary(): verts must be a float tensor [N, 3], got {getattr(verts_nx3, 'shape', type(verts_nx3))}")
+    lo, hi = verts_nx3.min(0).values, verts_nx3.max(0).values
+    tol = rel_tol * float((hi - lo).max().clamp_min(1e-12))
+    return ((verts_nx3 - lo).abs() <= tol).any(1) | ((verts_nx3 - hi).abs() <= tol).any(1)
+
+
+@torch.no_grad()
+def enclosed_outside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, boundary_n: torch.Tensor, max_rounds: int = 10_000) -> torch.Tensor:
+    """bool ``[N]``: vertices with ``sdf >= 0`` (outside, the marching-tets convention) not joined to any
+    ``boundary_n`` vertex by a path of outside vertices along ``edges_ex2``.
+
+    Args:
+        sdf_n: float ``[N]`` per-vertex signed distance (negative inside).
+        edges_ex2: integer ``[E, 2]`` the grid's edges (vertex ids).
+        boundary_n: bool ``[N]`` the grid's boundary vertices (:func:`grid_boundary`); an outside region that
+            reaches one of them is the exterior.
+    Returns:
+        bool ``[N]`` on ``sdf_n``'s device; all False when the surface encloses no void.
+
+    Connected components by label propagation with pointer jumping (each vertex's label only decreases and
+    stays within its component; a few dozen rounds on the CPU default's grids), the exterior labelled 0.
+    """
+    fn = "enclosed_outside()"
+    if not isinstance(sdf_n, torch.Tensor) or sdf_n.ndim != 1:
+        raise ValueError(f"{fn}: sdf must be a tensor [N], got {getattr(sdf_n, 'shape', type(sdf_n))}")
+    n = sdf_n.shape[0]
+    if not isinstance(edges_ex2, torch.Tensor) or edges_ex2.ndim != 2 or edges_ex2.shape[1] != 2:
+        raise ValueError(f"{fn}: edges must be an integer tensor [E, 2], got {getattr(edges_ex2, 'shape', type(edges_ex2))}")
+    if not isinstance(boundary_n, torch.Tensor) or boundary_n.shape != (n,) or boundary_n.dtype != torch.bool:
+        raise ValueError(f"{fn}: boundary must be a bool tensor [{n}], got {getattr(boundary_n, 'shape', type(boundary_n))}")
+    dev = sdf_n.device
+    out = sdf_n >= 0
+    a, b = edges_ex2[:, 0].long().to(dev), edges_ex2[:, 1].long().to(dev)
+    keep = out[a] & out[b]
+    # node 0 is the exterior, vertex i is node i + 1; every node's label is a node id <= its own
+    a, b = a[keep] + 1, b[keep] + 1
+    p = torch.arange(n + 1, device=dev)
+    p[1:][boundary_n.to(dev) & out] = 0
+    for _ in range(max_rounds):
+        pa, pb = p[a], p[b]
+        if bool((pa == pb).all()):
+            break
+        p.scatter_reduce_(0, torch.maximum(pa, pb), torch.minimum(pa, pb), reduce="amin")
+        while True:  # pointer jumping: every label to its root
+            q = p[p]
+            if bool((q == p).all()):
+                break
+            p = q
+    else:  # pragma: no cover - labels strictly decrease, so this cannot be reached on a finite graph
+        raise RuntimeError(f"{fn}: did not converge in {max_rounds} rounds")
+    return out & (p[1:] != 0)
