@@ -26,6 +26,7 @@ left() { echo $(( LIMIT - ($(date +%s) - T0) )); }
 # subjects (CPU, in parallel)
 for s in $(awk '{print $1}' $JOBS | sort -u); do
   [ -f $W/subj/$s/subject.json ] && continue
+  [ $(left) -lt 30 ] && { echo "skip gen $s (no time)"; continue; }
   kind=${s%%_*}; split=$(echo $s | cut -d_ -f2); idx=$((10#$(echo $s | cut -d_ -f3)))
   ( timeout $(left) $PY -m havefun.generate kind=$kind split=$split index=$idx resolution=$RES supersample=2 n_eval=24 \
       texture_resolution=1024 noise_level=1.0 out_dir=$W/subj/$s > $W/logs/gen_$s.log 2>&1 || echo "gen $s failed: $(tail -c 300 $W/logs/gen_$s.log)" ) &
@@ -42,7 +43,8 @@ job() {  # subject name shots overrides...
       || { echo "stopped $s $n $k at $(( $(date +%s) - T0 )) s: $(tail -c 400 $log | tr '\n' ' ')"; return 0; }
     echo "$(( $(date +%s) - t1 )) s reconstruct" > $r.time
   fi
-  timeout $(( $(left) - 5 )) $PY -m havefun.evaluate run_dir=$r device=$DEV >> $log 2>&1 \
+  t=$(( $(left) - 5 )); [ $t -lt 10 ] && { echo "skip evaluate $r (no time; the next command evaluates it)"; return 0; }
+  timeout $t $PY -m havefun.evaluate run_dir=$r device=$DEV >> $log 2>&1 \
     && echo "done $s $n $k $(cat $r.time 2>/dev/null) at $(( $(date +%s) - T0 )) s" \
     || echo "stopped $s $n $k (evaluate) at $(( $(date +%s) - T0 )) s: $(tail -c 400 $log | tr '\n' ' ')"
 }

@@ -42,7 +42,8 @@ def enclosed_outside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, boundary_n: t
         bool ``[N]`` on ``sdf_n``'s device; all False when the surface encloses no void.
 
     Connected components by label propagation with pointer jumping (each vertex's label only decreases and
-    stays within its component; a few dozen rounds on the CPU default's grids), the exterior labelled 0.
+    stays within its component), the exterior labelled 0: on trained val bodies at 48 and 64 cells, 2 rounds of
+    hooking and ~8 of jumping.
     """
     fn = "enclosed_outside()"
     if not isinstance(sdf_n, torch.Tensor) or sdf_n.ndim != 1:
