@@ -71,8 +71,8 @@ class RepresentationConfig:
     init_fit_steps: int = 20
     # the outputs' surface (the final mesh, its statistics, renders, evaluation, exports) with the SDF's enclosed
     # voids counted inside (havefun.geometry.voids): a surface that swells over a concave part of the template can
-    # close off a pocket, extracted as a second closed shell inside the first (val body: 2 components on 2 of 6
-    # subjects at 2 shots). Nothing a camera sees changes; the training loop's extractions skip it (its cost).
+    # close off a pocket, extracted as a second closed shell inside the first (val body: the second component of 1 of
+    # 6 subjects at 2 and at 4 shots). Nothing a camera sees changes; the training loop's extractions skip it (its cost).
     fill_voids: bool = True
     texture: TextureConfig = field(default_factory=TextureConfig)
 

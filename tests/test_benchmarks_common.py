@@ -21,7 +21,7 @@ if str(BENCH) not in sys.path:
 import _common  # noqa: E402
 from _common import median_ms, write_block, write_section_blocks  # noqa: E402
 
-SCRIPTS = ["raster", "dmtet", "hashgrid", "reconstruct", "guidance", "animate", "raster_nvdiffrast", "profile_iteration"]  # the order of the sections
+SCRIPTS = ["raster", "dmtet", "hashgrid", "reconstruct", "guidance", "animate", "raster_nvdiffrast", "profile_iteration", "voids"]  # the order of the sections
 
 DOC = """# Performance
 
@@ -201,4 +201,19 @@ def test_raster_smoke_writes_only_its_block(tmp_path, capsys):
     rows = [ln for ln in new["raster:cpu"].splitlines() if ln.startswith("| Anny body")]
     assert len(rows) == 1 and f"| Anny body (anny, from file) | {f.shape[0]:,} | 32² | 1 |" in rows[0]
     assert new["raster:cpu"].startswith("### CPU\n\nMachine: ")
+    assert PERF_MD.read_text() == original  # the committed file is never touched
+
+
+def test_voids_smoke_writes_only_its_block(tmp_path, capsys):
+    voids = _script("voids")
+    perf = tmp_path / "PERFORMANCE.md"
+    original = PERF_MD.read_text()
+    perf.write_text(original)
+    voids.main(["--grids", "16", "--iters", "1", "--warmup", "0", "--write", "--perf-file", str(perf)])
+    assert f"wrote {perf}" in capsys.readouterr().err
+    old, new = _blocks(original), _blocks(perf.read_text())
+    assert {k: b for k, b in new.items() if k != "voids:cpu"} == {k: b for k, b in old.items() if k != "voids:cpu"}
+    rows = [ln for ln in new["voids:cpu"].splitlines() if ln.startswith("| anny-")]
+    assert [r.split(" | ")[0] for r in rows] == ["| anny-body", "| anny-hand"]
+    assert new["voids:cpu"].startswith("### CPU\n\nMachine: ")
     assert PERF_MD.read_text() == original  # the committed file is never touched

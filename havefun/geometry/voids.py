@@ -1,6 +1,6 @@
 """Enclosed voids of a tet grid's SDF: outside vertices that no path of outside vertices joins to the grid's boundary.
 
-Where a trained surface swells over a concave part of the template (the body's chin over its neck: val
+Where a trained surface swells over a concave part of the template (the front of the body's face: val
 ``body_val_002`` at 2 shots), the region between the two can close off: a pocket of *outside* grid vertices
 enclosed by the surface. Marching tets then extracts the pocket's walls as a second closed shell, inside the
 first, which no view can see but every mesh statistic counts (two components) and every export carries.
