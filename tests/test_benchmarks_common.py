@@ -209,7 +209,7 @@ def test_voids_smoke_writes_only_its_block(tmp_path, capsys):
     perf = tmp_path / "PERFORMANCE.md"
     original = PERF_MD.read_text()
     perf.write_text(original)
-    voids.main(["--grids", "16", "--iters", "1", "--warmup", "0", "--write", "--perf-file", str(perf)])
+    voids.main(["--grids", "24", "--iters", "1", "--warmup", "0", "--write", "--perf-file", str(perf)])
     assert f"wrote {perf}" in capsys.readouterr().err
     old, new = _blocks(original), _blocks(perf.read_text())
     assert {k: b for k, b in new.items() if k != "voids:cpu"} == {k: b for k, b in old.items() if k != "voids:cpu"}

@@ -318,8 +318,8 @@ class DMTet(torch.nn.Module):
 
         ``fill_voids``: count the SDF's enclosed voids (:meth:`enclosed_voids`) inside, so the surface has
         no closed shell inside another. What any camera sees is unchanged (a void is hidden behind the
-        surface around it); the cost is a connected-components pass over the grid's edges (25-60 ms on one
-        2-core CPU at 48-64 cells, 3-4 times the extraction's: docs/PERFORMANCE.md), so the training loop's
+        surface around it); the cost is a connected-components pass over the grid's edges (25-90 ms on one
+        2-core CPU at 48-64 cells, 3-5 times the extraction's: docs/PERFORMANCE.md), so the training loop's
         extractions skip it."""
         sdf = self.sdf
         if fill_voids:
