@@ -9,9 +9,9 @@
 # and the SDF residual prior is 100 (was 10): val masked PSNR 22.49 -> 23.00 dB with the capped wrist, better on 3 of 3.
 # Round 5: the texture smoothness term's radius 0.125 grid cells (was 0.5, ~2.5 mm on the hand's 48-cell grid, wider
 # than a nail): val masked PSNR at the workflow's 200 iterations 23.49 -> 23.97 dB, better on 3 of 3; the body keeps 0.5.
-# Round 10 ("The body's second component ... and the hand's perceptual term"): LPIPS on two photos a step (the preset's
-# 1): val masked PSNR at 4 / 8 photos 24.79 -> 25.04 / 24.66 -> 25.34 dB, better on 6 of 6 at each; 8 photos no longer
-# below 4 (one seed; +10-25 % CPU a step at 4-8 photos; 2 photos: both every step either way).
+# Round 10 ("... the hand's perceptual term"): LPIPS on two photos a step (the CPU preset's 1): val masked PSNR at
+# 4 / 8 photos 24.79 -> 25.04 / 24.66 -> 25.34 dB, better on 6 of 6 at each, so 8 photos no longer fall below 4;
+# 2 photos 24.40 -> 24.51 (one seed; about +20 % CPU a step at 4 photos).
 # The paper preset keeps the paper's weights (configs/subject/hand.yaml).
 loss:
   perceptual_images: 2
