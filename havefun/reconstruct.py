@@ -63,10 +63,12 @@ __all__ = ["reconstruct", "ReconstructionError", "main", "prepare_views", "crop_
            "resume_mode"]
 
 
-def _write_renders(run_dir: Path, avatar, tgt: dict, pose_refine=None) -> None:
+def _write_renders(run_dir: Path, avatar, tgt: dict, pose_refine=None, mesh=None) -> None:
+    """``renders/train_views.png``: the avatar beside each photo, in the poses it was matched in; ``mesh`` is the
+    extracted surface when the caller has it (else it is extracted here)."""
     with torch.no_grad():
         pose, transl = pose_refine(tgt["pose"], tgt["transl"]) if pose_refine is not None else (tgt["pose"], tgt["transl"])
-        out = avatar.render(tgt["cameras"], pose, tgt["expression"], transl)
+        out = avatar.render(tgt["cameras"], pose, tgt["expression"], transl, mesh=mesh)
     rows = [np.concatenate([out.rgb[i].cpu().numpy(), tgt["rgb"][i].cpu().numpy()], 1) for i in range(len(tgt["cameras"]))]
     img = (np.clip(np.concatenate(rows, 0), 0, 1) * 255).round().astype(np.uint8)
     with atomic_path(run_dir / "renders" / "train_views.png") as tmp:
@@ -225,8 +227,8 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
     """The final artifacts: ``avatar.pt``, ``losses.csv``, ``renders/`` and ``meta.json`` (written last)."""
     avatar.save(run_dir / "avatar.pt")
     _write_losses(run_dir / "losses.csv", log_rows)
-    _write_renders(run_dir, avatar, tgt, pose_refine)
-    mesh = avatar.extract()
+    mesh = avatar.extract()  # once: the void fill (model.fill_voids) makes it several times a training extraction
+    _write_renders(run_dir, avatar, tgt, pose_refine, mesh=mesh)
     if pose_refine is not None:  # the surface statistics in the poses the photos were matched in
         with torch.no_grad():
             p, t = pose_refine(tgt["pose"], tgt["transl"])

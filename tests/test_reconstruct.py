@@ -251,6 +251,22 @@ def test_empty_surface_guard(hand_subject, tmp_path, monkeypatch):
     assert (tmp_path / "empty" / "checkpoint.pt").is_file()
 
 
+def test_outputs_extract_the_final_surface_once(hand_subject, tmp_path, monkeypatch):
+    """Training extracts without the void fill; the final artifacts (renders, meta.json) share one filled extraction."""
+    from havefun.geometry import DMTet
+
+    real = DMTet.forward
+    fills = []
+
+    def counting(self, fill_voids=False):
+        fills.append(fill_voids)
+        return real(self, fill_voids)
+
+    monkeypatch.setattr(DMTet, "forward", counting)
+    reconstruct(_cfg(hand_subject, tmp_path / "run"))
+    assert fills.count(True) == 1 and fills.count(False) >= 6  # one a step (the test preset's 6), one for the outputs
+
+
 def test_config_errors(hand_subject, tmp_path):
     from hydra.errors import ConfigCompositionException
 
