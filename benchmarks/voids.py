@@ -1,12 +1,16 @@
-"""Time the enclosed-void fill of the outputs' extraction (``model.fill_voids``, havefun/geometry/voids.py).
+"""Time the enclosed-void fill of the outputs' extraction (``model.fill_voids``) and the detached-island drop of
+every extraction (``model.drop_islands``), havefun/geometry/voids.py.
 
 For the Anny body and hand templates on the CPU default's box grids (48 cells along the longest side, the
-avatar's), each grid's SDF the template's signed distance with one void put in (the grid vertex deepest inside made
-outside, a pocket the surface encloses):
+avatar's; 64 the body's at 2 photos), each grid's SDF the template's signed distance with one void put in (the grid
+vertex deepest inside made outside, a pocket the surface encloses) and one island (the vertex furthest outside made
+inside, a speck beside the surface):
 
-* ``enclosed_outside``: the connected-components pass over the grid's edges alone;
-* ``extract``: ``DMTet()`` as the training loop extracts (no fill);
-* ``extract + fill``: ``DMTet(fill_voids=True)`` as the outputs extract (the final mesh, evaluation, export).
+* ``enclosed_outside``, ``detached_inside``: the connected-components passes over the grid's edges alone;
+* ``extract``: ``DMTet()`` without either;
+* ``extract + drop``: ``DMTet(drop_islands=True)`` as the training loop extracts with ``model.drop_islands``;
+* ``extract + drop + fill``: ``DMTet(fill_voids=True, drop_islands=True)`` as the outputs extract then (the final
+  mesh, evaluation, export).
 
 Median of timed calls after warm-up, device-synchronised.
 
@@ -21,14 +25,16 @@ import sys
 import torch
 
 from _common import add_write_args, machine_line, median_ms, write_section_blocks
-from havefun.geometry import DMTet
+from havefun.geometry import DMTet, detached_inside
 
-TITLE = "Enclosed-void fill of the outputs' extraction"
+TITLE = "Enclosed-void fill and detached-island drop of the extraction"
 INTRO = (
     "`model.fill_voids` (docs/GEOMETRY.md): the grid's enclosed outside vertices are found by a connected-components "
     "pass over its edges and counted inside before marching tets, in the outputs' extraction only (the training loop "
-    "extracts without it). The Anny templates' own signed distance on the CPU default's box grids, one void put in; "
-    "median of timed calls after warm-up, device-synchronised."
+    "extracts without it). `model.drop_islands`: the inside vertices not joined to the largest inside region, found "
+    "by the same pass over the inside vertices and counted outside, in every extraction (training and outputs). The "
+    "Anny templates' own signed distance on the CPU default's box grids, one void and one island put in; median of "
+    "timed calls after warm-up, device-synchronised."
 )
 
 
@@ -40,25 +46,29 @@ def bench(kind: str, cells: int, device, warmup: int, iters: int) -> dict:
     dm = DMTet.from_mesh(tv.detach(), tf, grid=cells, shape="box", margin=0.1).to(device)
     with torch.no_grad():
         dm.sdf[int(torch.argmin(dm.sdf))] = 0.5 * dm.cell_size  # a pocket inside the surface
-    voids = int(dm.enclosed_voids().sum())
-    if voids < 1:
-        raise SystemExit(f"voids bench: no void on the {kind} at {cells} cells")
+        dm.sdf[int(torch.argmax(dm.sdf))] = -0.5 * dm.cell_size  # a speck outside it
+    if int(dm.enclosed_voids().sum()) < 1 or int(detached_inside(dm.sdf.detach(), dm.edges).sum()) < 1:
+        raise SystemExit(f"voids bench: no void or no island on the {kind} at {cells} cells")
     with torch.no_grad():
         t_cc, _ = median_ms(lambda: dm.enclosed_voids(), device, warmup, iters)
+        t_isl, _ = median_ms(lambda: detached_inside(dm.sdf, dm.edges), device, warmup, iters)
         t_plain, _ = median_ms(lambda: dm(), device, warmup, iters)
-        t_fill, _ = median_ms(lambda: dm(fill_voids=True), device, warmup, iters)
-        plain, filled = dm(), dm(fill_voids=True)
+        t_drop, _ = median_ms(lambda: dm(drop_islands=True), device, warmup, iters)
+        t_both, _ = median_ms(lambda: dm(fill_voids=True, drop_islands=True), device, warmup, iters)
+        plain, both = dm(), dm(fill_voids=True, drop_islands=True)
     g = dm.grid
     return {"kind": kind, "grid": "x".join(map(str, g.res)), "grid_verts": g.num_verts, "grid_edges": int(dm.edges.shape[0]),
-            "faces": plain.num_faces, "faces_filled": filled.num_faces, "cc_ms": t_cc, "extract_ms": t_plain, "fill_ms": t_fill}
+            "faces": plain.num_faces, "faces_both": both.num_faces, "cc_ms": t_cc, "isl_ms": t_isl, "extract_ms": t_plain,
+            "drop_ms": t_drop, "both_ms": t_both}
 
 
 def to_markdown(line: str, rows: list[dict]) -> str:
-    out = [line, "", "| template | box grid | grid verts | grid edges | mesh faces (filled) | enclosed_outside ms | extract ms | **extract + fill ms** |",
-           "|---|---|---:|---:|---:|---:|---:|---:|"]
+    out = [line, "", "| template | box grid | grid verts | grid edges | mesh faces (dropped + filled) | enclosed_outside ms | "
+                     "detached_inside ms | extract ms | **extract + drop ms** | extract + drop + fill ms |",
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        out.append(f"| anny-{r['kind']} | {r['grid']} | {r['grid_verts']:,} | {r['grid_edges']:,} | {r['faces']:,} ({r['faces_filled']:,}) | "
-                   f"{r['cc_ms']:.1f} | {r['extract_ms']:.1f} | **{r['fill_ms']:.1f}** |")
+        out.append(f"| anny-{r['kind']} | {r['grid']} | {r['grid_verts']:,} | {r['grid_edges']:,} | {r['faces']:,} ({r['faces_both']:,}) | "
+                   f"{r['cc_ms']:.1f} | {r['isl_ms']:.1f} | {r['extract_ms']:.1f} | **{r['drop_ms']:.1f}** | {r['both_ms']:.1f} |")
     return "\n".join(out) + "\n"
 
 
@@ -78,7 +88,8 @@ def main(argv=None) -> int:
     for kind in ("body", "hand"):
         for cells in a.grids:
             rows.append(bench(kind, cells, device, a.warmup, iters))
-            print(f"[voids bench] {kind} {cells}: fill {rows[-1]['fill_ms']:.1f} ms, extract {rows[-1]['extract_ms']:.1f} ms", file=sys.stderr)
+            r = rows[-1]
+            print(f"[voids bench] {kind} {cells}: extract {r['extract_ms']:.1f} ms, + drop {r['drop_ms']:.1f}, + drop + fill {r['both_ms']:.1f}", file=sys.stderr)
     md = to_markdown(machine_line(device, load=True), rows)
     print(md)
     if a.write:

@@ -74,6 +74,9 @@ class RepresentationConfig:
     # close off a pocket, extracted as a second closed shell inside the first (val body: the second component of 1 of
     # 6 subjects at 2 and at 4 shots). Nothing a camera sees changes; the training loop's extractions skip it (its cost).
     fill_voids: bool = True
+    # every extraction, in training and for the outputs, with the SDF's inside regions not joined to the largest
+    # counted outside (havefun.geometry.voids.detached_inside): the surface is one solid, without loose fragments
+    drop_islands: bool = False
     texture: TextureConfig = field(default_factory=TextureConfig)
 
 
@@ -162,12 +165,13 @@ class Avatar(nn.Module):
         """The current canonical mesh and its skinning (Eq. 6–7). Raises EmptySurfaceError.
 
         ``training``: the training loop's extraction, without the enclosed voids' fill
-        (:attr:`RepresentationConfig.fill_voids`), which changes no rendered pixel."""
+        (:attr:`RepresentationConfig.fill_voids`), which changes no rendered pixel; detached islands are dropped in
+        both (:attr:`RepresentationConfig.drop_islands`), since they are seen."""
         model = self.model
         expr_dirs = model.expr_dirs if model.num_expr > 0 else None
         if self.dmtet is None:
             return DrivableMesh(self.template_verts, self.template_faces, model.skin_weights, expr_dirs)
-        mesh = require_nonempty(self._cut(self.dmtet(fill_voids=self.cfg.fill_voids and not training)), where=where)
+        mesh = require_nonempty(self._cut(self.dmtet(fill_voids=self.cfg.fill_voids and not training, drop_islands=self.cfg.drop_islands)), where=where)
         W, E, _, _ = transfer_skinning(mesh.verts.detach(), self.surface, self.surface_weights, self.surface_expr)
         verts = mesh.verts if self.offset is None else mesh.verts + self.offset
         return DrivableMesh(verts, mesh.faces, W, E)

@@ -46,7 +46,7 @@ from havefun.avatar import Avatar, AvatarConfig
 from havefun.body import BACKENDS, ModelFileError, load_model
 from havefun.checkpoint import (FINAL_ARTIFACTS, NOT_HASHED, RESUME_MODES, RUN_FILES, load_checkpoint, restore, resume_mode,
                                 run_fingerprint, save_checkpoint)
-from havefun.config import ReconstructConfig, loss_for_views, model_kwargs, register_configs, validate_reconstruct
+from havefun.config import ReconstructConfig, loss_for_views, model_for_views, model_kwargs, register_configs, validate_reconstruct
 from havefun.data import DatasetError, load_subject
 from havefun.geometry import EmptySurfaceError
 from havefun.guidance.driver import SDSDriver
@@ -104,7 +104,8 @@ def reconstruct(cfg: ReconstructConfig) -> Path:
                                              pose_reg=cfg.loss.pose_reg)
 
     torch.manual_seed(cfg.optim.seed)
-    avatar = Avatar(model, shape, AvatarConfig.of(cfg.model, cfg.method)).to(device)
+    # the grid for this many photos (model.grid_shots), saved with the avatar
+    avatar = Avatar(model, shape, AvatarConfig.of(model_for_views(cfg.model, len(tgt["cameras"])), cfg.method)).to(device)
     if avatar.dmtet is not None and cfg.optim.lr_deform == 0:
         avatar.dmtet.deform.requires_grad_(False)  # optim.lr_deform=0: the displacement stays at zero
     perceptual = Perceptual.from_config(cfg.loss)
@@ -248,6 +249,7 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
         # the weights the objective used, resolved for the number of views (config.loss_for_views)
         "sdf_residual": objective.lw.sdf_residual,
         "crop_weight": objective.lw.crop_weight if objective.crops is not None else None,
+        "grid": avatar.cfg.grid if avatar.dmtet is not None else None,  # model.grid, or model.grid_shots' for the views
         "device": str(device),
         "seconds": time.time() - t_start,
         "mesh": mesh_stats,

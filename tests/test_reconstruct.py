@@ -119,6 +119,30 @@ def test_sdf_residual_shot_factors(hand_subject, tmp_path):
             validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", f"loss.sdf_residual_shot_factors={bad}"))
 
 
+def test_grid_shots(hand_subject, tmp_path):
+    """model.grid_shots: the grid at 2, 4 and 8 views (the nearest in log(views) between, the ends' beyond), built,
+    saved with the avatar and recorded in meta.json; a bad list is a config error naming the key."""
+    from havefun.avatar import Avatar
+    from havefun.config import ModelConfig, grid_for_views, model_for_views, validate_reconstruct
+
+    m = ModelConfig(grid="48", grid_shots=["64", "48", "32"])
+    assert [grid_for_views(m, n) for n in range(1, 11)] == ["64", "64", "48", "48", "48", "32", "32", "32", "32", "32"]
+    assert grid_for_views(ModelConfig(grid="48"), 2) == "48"  # no list: model.grid at every count
+    resolved = model_for_views(m, 2)
+    assert resolved.grid == "64" and resolved.grid_shots == [] and m.grid == "48"
+
+    run = reconstruct(_cfg(hand_subject, tmp_path / "run", "optim.iterations=2", "model.grid_shots=[24,16,16]"))
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["grid"] == "24"  # the subject's 2 views
+    av = Avatar.load(run / "avatar.pt")
+    assert av.cfg.grid == "24" and max(av.dmtet.res) == 24
+    plain = json.loads((reconstruct(_cfg(hand_subject, tmp_path / "plain", "optim.iterations=2")) / "meta.json").read_text())
+    assert plain["grid"] == "16"  # the test preset's model.grid
+    for bad in ("[24,16]", "[24,16,huge]", "[24,16,0]"):
+        with pytest.raises(ValueError, match=r"model.grid_shots must be empty or three grids"):
+            validate_reconstruct(_cfg(hand_subject, tmp_path / "bad", f"model.grid_shots={bad}"))
+
+
 def test_lr_deform_zero_keeps_the_displacement_at_zero(hand_subject, tmp_path):
     """optim.lr_deform=0 (the CPU default's hand): the grid displacement is not trained and stays zero,
     while the SDF moves; a negative rate is a config error naming the key."""
@@ -238,12 +262,12 @@ def test_empty_surface_guard(hand_subject, tmp_path, monkeypatch):
     real = DMTet.forward
     calls = {"n": 0}
 
-    def vanish(self, fill_voids=False):
+    def vanish(self, fill_voids=False, drop_islands=False):
         calls["n"] += 1
         if calls["n"] > 4:
             with torch.no_grad():
                 self.sdf.fill_(1.0)  # everything outside: nothing to extract
-        return real(self, fill_voids)
+        return real(self, fill_voids, drop_islands)
 
     monkeypatch.setattr(DMTet, "forward", vanish)
     with pytest.raises(ReconstructionError, match="surface vanished at iteration 4"):
@@ -258,9 +282,9 @@ def test_outputs_extract_the_final_surface_once(hand_subject, tmp_path, monkeypa
     real = DMTet.forward
     fills = []
 
-    def counting(self, fill_voids=False):
+    def counting(self, fill_voids=False, drop_islands=False):
         fills.append(fill_voids)
-        return real(self, fill_voids)
+        return real(self, fill_voids, drop_islands)
 
     monkeypatch.setattr(DMTet, "forward", counting)
     reconstruct(_cfg(hand_subject, tmp_path / "run"))

@@ -19,6 +19,13 @@
 # Round 9 ("The hand's SDF prior by the number of photos, and the body's crops at 2 photos"): the crops at 0.1 at 2 views
 # (x 1/3; 0.3 from 4 views on, where round 7 found 0.1 worse; log-log between: 0.19 at 3). On six val bodies at 2 views,
 # two seeds: LPIPS 0.0408 -> 0.0394 (better on 11 of 12 subject runs; the template's 0.0364), masked PSNR level.
+# Round 11 ("A finer grid at 2 photos, in one piece"): 64 cells at 2 photos (model.grid_shots; 48 from 3 photos on,
+# where 64 loses), and every extraction with the inside regions not joined to the largest dropped (model.drop_islands:
+# the finger-tip blobs 64 cells half resolve). On six val bodies at 2 photos, two seeds: LPIPS 0.0398 / 0.0390 ->
+# 0.0380 / 0.0373 (the template's 0.0364), masked PSNR level, one component on all 12 runs.
+model:
+  grid_shots: ["64", "48", "48"]
+  drop_islands: true
 loss:
   mask: 0.5
   sdf_residual: 10.0

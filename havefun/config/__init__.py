@@ -49,7 +49,7 @@ _EXPORTS = {
     "havefun.config.reconstruct": ("ModelOptions", "model_kwargs", "check_model_choice", "DataConfig", "ModelConfig", "LossConfig",
                                    "OptimConfig", "ReconstructConfig", "EvaluateConfig", "AnimateConfig", "GenerateConfig",
                                    "validate_reconstruct", "sdf_residual_for_shots", "crop_weight_for_shots", "shot_factor",
-                                   "loss_for_views", "TextureConfig", "GuidanceConfig", "RepresentationConfig"),
+                                   "loss_for_views", "grid_for_views", "model_for_views", "TextureConfig", "GuidanceConfig", "RepresentationConfig"),
     "havefun.config.photos": ("PreprocessAppConfig", "FitAppConfig", "library_config"),
     "havefun.config.tables": ("TablesConfig",),
     "havefun.config.prior": ("TrainPriorAppConfig",),

@@ -10,6 +10,7 @@ from typing import Any, List, Optional
 from omegaconf import MISSING
 
 from havefun.avatar import RepresentationConfig, TextureConfig  # noqa: F401 (TextureConfig: the model.texture schema)
+from havefun.geometry.tetgrid import GRID_PRESETS
 from havefun.guidance.base import GuidanceConfig
 from havefun.variants import check_shots
 
@@ -29,6 +30,8 @@ __all__ = [
     "shot_factor",
     "sdf_residual_for_shots",
     "crop_weight_for_shots",
+    "grid_for_views",
+    "model_for_views",
     "loss_for_views",
 ]
 
@@ -97,6 +100,10 @@ class ModelConfig(RepresentationConfig):
     # step; 0 = unbounded): grid vertices further from the template keep their sign, so no
     # bubble or floater forms there (docs/GEOMETRY.md, "Learning rates, canonical offset, SDF band")
     sdf_band_cells: float = 0.0
+    # the grid (model.grid's values: a preset or a number of cells) at 2, 4 and 8 training views (three values; a
+    # count between them takes the nearer in log(views), below 2 the 2's, above 8 the 8's: grid_for_views); empty =
+    # model.grid at every count. The CPU default's body: 64 cells at 2 photos (docs/RESULTS.md, round 11)
+    grid_shots: List[str] = field(default_factory=list)
 
 
 @dataclass
@@ -348,6 +355,10 @@ def validate_reconstruct(cfg: ReconstructConfig) -> None:
     # cfg.guidance (GuidanceConfig) validates itself when the config is instantiated
     if cfg.model.sdf_band_cells < 0:
         problems.append(f"model.sdf_band_cells must be >= 0 (0 = unbounded), got {cfg.model.sdf_band_cells}")
+    grids = [str(g) for g in cfg.model.grid_shots]
+    if grids and (len(grids) != len(SHOT_FACTOR_VIEWS) or not all(g in GRID_PRESETS or (g.isdigit() and int(g) > 0) for g in grids)):
+        problems.append(f"model.grid_shots must be empty or three grids (presets {sorted(GRID_PRESETS)} or numbers of cells) at "
+                        f"{', '.join(map(str, SHOT_FACTOR_VIEWS))} views, got {grids}")
     if cfg.model.grid_shape not in ("cube", "box"):
         problems.append(f"model.grid_shape must be cube or box, got {cfg.model.grid_shape!r}")
     if str(cfg.resume).strip().lower() not in ("auto", "strict", "never", "true", "false", "yes", "no"):
@@ -392,6 +403,23 @@ def crop_weight_for_shots(loss: LossConfig, shots: int) -> float:
     """The head and hand crops' weight for ``shots`` training views: ``loss.crop_weight`` times
     ``loss.crop_weight_shot_factors``' factor at ``shots`` (:func:`shot_factor`)."""
     return float(loss.crop_weight) * shot_factor(loss.crop_weight_shot_factors, shots)
+
+
+def grid_for_views(model: ModelConfig, views: int) -> str:
+    """The tet grid for ``views`` training views: ``model.grid``, or ``model.grid_shots``' entry at the count of
+    :data:`SHOT_FACTOR_VIEWS` (2, 4, 8) nearest to ``views`` in log(views) (3 views: the 4's; 5: the 4's; 6 and 7: the
+    8's), below 2 the 2's, above 8 the 8's."""
+    grids = [str(g) for g in model.grid_shots]
+    if not grids:
+        return str(model.grid)
+    n = max(int(views), 1)
+    i = min(range(len(SHOT_FACTOR_VIEWS)), key=lambda k: (abs(math.log(n) - math.log(SHOT_FACTOR_VIEWS[k])), k))
+    return grids[i]
+
+
+def model_for_views(model: ModelConfig, views: int) -> ModelConfig:
+    """``model`` with its grid resolved for ``views`` training views (:func:`grid_for_views`); a copy."""
+    return replace(model, grid=grid_for_views(model, views), grid_shots=[])
 
 
 def loss_for_views(loss: LossConfig, views: int) -> LossConfig:

@@ -30,7 +30,7 @@ from .skinning import (
     transfer_skinning_ref,
 )
 from .tetgrid import GRID_PRESETS, TetGrid, bcc_grid, box_grid, fit_grid, tet_grid
-from .voids import enclosed_outside, grid_boundary
+from .voids import detached_inside, enclosed_outside, grid_boundary
 
 __all__ = [
     "BASE_TET_EDGES",
@@ -60,6 +60,7 @@ __all__ = [
     "box_grid",
     "fit_grid",
     "tet_grid",
+    "detached_inside",
     "enclosed_outside",
     "grid_boundary",
 ]

@@ -21,7 +21,7 @@ import torch
 from . import _dmtet_ref, _dmtet_wp
 from ._dmtet_ref import BASE_TET_EDGES, NUM_TRIANGLES, TRIANGLE_TABLE, marching_tets_ref
 from .tetgrid import TetGrid, box_grid, fit_grid, tet_grid
-from .voids import enclosed_outside, grid_boundary
+from .voids import detached_inside, enclosed_outside, grid_boundary
 
 __all__ = [
     "SurfaceMesh",
@@ -313,17 +313,26 @@ class DMTet(torch.nn.Module):
         (:func:`havefun.geometry.voids.enclosed_outside`)."""
         return enclosed_outside(self.sdf.detach(), self.edges, self.boundary)
 
-    def forward(self, fill_voids: bool = False) -> SurfaceMesh:
+    def forward(self, fill_voids: bool = False, drop_islands: bool = False) -> SurfaceMesh:
         """Extract the current surface (:func:`marching_tets` of the displaced grid and the SDF).
 
         ``fill_voids``: count the SDF's enclosed voids (:meth:`enclosed_voids`) inside, so the surface has
         no closed shell inside another. What any camera sees is unchanged (a void is hidden behind the
         surface around it); the cost is a connected-components pass over the grid's edges (25-90 ms on one
         2-core CPU at 48-64 cells, 3-5 times the extraction's: docs/PERFORMANCE.md), so the training loop's
-        extractions skip it."""
+        extractions skip it.
+
+        ``drop_islands``: count the inside regions not joined to the largest one
+        (:func:`havefun.geometry.voids.detached_inside`) outside, so the surface is one solid; unlike the fill
+        this changes what cameras see, so it applies to training and outputs alike. The dropped vertices get
+        no gradient while detached."""
         sdf = self.sdf
+        if drop_islands:
+            isl = detached_inside(sdf.detach(), self.edges)
+            if bool(isl.any()):
+                sdf = sdf.masked_fill(isl, self.cell_size)
         if fill_voids:
-            void = self.enclosed_voids()
+            void = enclosed_outside(sdf.detach(), self.edges, self.boundary)
             if bool(void.any()):
                 sdf = sdf.masked_fill(void, -self.cell_size)
         return marching_tets(self.deformed_verts(), sdf, self.grid, backend=self.backend)

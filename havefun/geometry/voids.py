@@ -7,15 +7,19 @@ first, which no view can see but every mesh statistic counts (two components) an
 :func:`enclosed_outside` finds those vertices; :class:`havefun.geometry.DMTet` extracts its surface with them
 counted inside (``fill_voids``), which leaves everything a camera sees unchanged.
 
-Connectivity is along the grid's edges: two outside vertices of one tet share one of its six edges, so the
-components of the outside vertices are exactly the outside regions marching tets separates.
+The dual, :func:`detached_inside`, finds the *inside* vertices not joined to the largest inside region: solids that
+marching tets would extract as loose blobs beside the surface (the finger tips a 64-cell body grid half resolves);
+``DMTet`` extracts with them counted outside (``drop_islands``), in training too, since they are seen.
+
+Connectivity is along the grid's edges: two outside (inside) vertices of one tet share one of its six edges, so the
+components of the outside (inside) vertices are exactly the outside (inside) regions marching tets separates.
 """
 
 from __future__ import annotations
 
 import torch
 
-__all__ = ["enclosed_outside", "grid_boundary"]
+__all__ = ["enclosed_outside", "detached_inside", "grid_boundary"]
 
 
 def grid_boundary(verts_nx3: torch.Tensor, rel_tol: float = 1e-6) -> torch.Tensor:
@@ -53,14 +57,52 @@ def enclosed_outside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, boundary_n: t
         raise ValueError(f"{fn}: edges must be an integer tensor [E, 2], got {getattr(edges_ex2, 'shape', type(edges_ex2))}")
     if not isinstance(boundary_n, torch.Tensor) or boundary_n.shape != (n,) or boundary_n.dtype != torch.bool:
         raise ValueError(f"{fn}: boundary must be a bool tensor [{n}], got {getattr(boundary_n, 'shape', type(boundary_n))}")
-    dev = sdf_n.device
     out = sdf_n >= 0
+    labels = _components(out, edges_ex2, seed_n=boundary_n.to(sdf_n.device) & out, max_rounds=max_rounds, fn=fn)
+    return out & (labels != -1)
+
+
+@torch.no_grad()
+def detached_inside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, max_rounds: int = 10_000) -> torch.Tensor:
+    """bool ``[N]``: vertices with ``sdf < 0`` (inside) not joined to the largest inside region (the most
+    vertices) by a path of inside vertices along ``edges_ex2``: the solids marching tets would extract as loose
+    fragments beside the main surface.
+
+    Args:
+        sdf_n: float ``[N]`` per-vertex signed distance (negative inside).
+        edges_ex2: integer ``[E, 2]`` the grid's edges (vertex ids).
+    Returns:
+        bool ``[N]`` on ``sdf_n``'s device; all False when the inside is one region (or empty).
+    """
+    fn = "detached_inside()"
+    if not isinstance(sdf_n, torch.Tensor) or sdf_n.ndim != 1:
+        raise ValueError(f"{fn}: sdf must be a tensor [N], got {getattr(sdf_n, 'shape', type(sdf_n))}")
+    inside = sdf_n < 0
+    if not bool(inside.any()):
+        return inside
+    labels = _components(inside, edges_ex2, seed_n=None, max_rounds=max_rounds, fn=fn)
+    sizes = torch.bincount(labels[inside], minlength=sdf_n.shape[0])
+    return inside & (labels != int(sizes.argmax()))
+
+
+def _components(active_n: torch.Tensor, edges_ex2: torch.Tensor, *, seed_n, max_rounds: int, fn: str) -> torch.Tensor:
+    """long ``[N]``: a label per ``active_n`` vertex, shared by exactly the active vertices joined by a path of
+    active vertices along ``edges_ex2`` (the component's smallest vertex id; ``-1`` for the component of any
+    ``seed_n`` vertex); inactive vertices get their own id.
+
+    Label propagation with pointer jumping (each vertex's label only decreases and stays within its component): on
+    trained val bodies at 48 and 64 cells, 2 rounds of hooking and ~8 of jumping."""
+    n = active_n.shape[0]
+    if not isinstance(edges_ex2, torch.Tensor) or edges_ex2.ndim != 2 or edges_ex2.shape[1] != 2:
+        raise ValueError(f"{fn}: edges must be an integer tensor [E, 2], got {getattr(edges_ex2, 'shape', type(edges_ex2))}")
+    dev = active_n.device
     a, b = edges_ex2[:, 0].long().to(dev), edges_ex2[:, 1].long().to(dev)
-    keep = out[a] & out[b]
-    # node 0 is the exterior, vertex i is node i + 1; every node's label is a node id <= its own
+    keep = active_n[a] & active_n[b]
+    # node 0 stands for the seeds, vertex i is node i + 1; every node's label is a node id <= its own
     a, b = a[keep] + 1, b[keep] + 1
     p = torch.arange(n + 1, device=dev)
-    p[1:][boundary_n.to(dev) & out] = 0
+    if seed_n is not None:
+        p[1:][seed_n] = 0
     for _ in range(max_rounds):
         pa, pb = p[a], p[b]
         if bool((pa == pb).all()):
@@ -73,4 +115,4 @@ def enclosed_outside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, boundary_n: t
             p = q
     else:  # pragma: no cover - labels strictly decrease, so this cannot be reached on a finite graph
         raise RuntimeError(f"{fn}: did not converge in {max_rounds} rounds")
-    return out & (p[1:] != 0)
+    return p[1:] - 1

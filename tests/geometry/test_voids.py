@@ -1,10 +1,12 @@
-"""Enclosed voids of a tet grid's SDF (havefun.geometry.voids) and the DMTet's extraction without them."""
+"""Enclosed voids and detached inside regions of a tet grid's SDF (havefun.geometry.voids), and the DMTet's
+extraction without them."""
 
 import pytest
 import torch
 
 from geom_helpers import DEVICES
-from havefun.geometry import DMTet, bcc_grid, enclosed_outside, fit_grid, grid_boundary, marching_tets, tet_grid
+from havefun.geometry import DMTet, bcc_grid, fit_grid, grid_boundary, marching_tets, tet_grid
+from havefun.geometry.voids import detached_inside, enclosed_outside
 from havefun.geometry.meshstats import mesh_topology
 
 
@@ -43,6 +45,64 @@ def test_matches_scipy_on_random_fields(device, seed):
     assert got.device == sdf.device and got.dtype == torch.bool
     assert int(want.sum()) > 10, "the field should have enclosed outside vertices"
     assert torch.equal(got.cpu(), want)
+
+
+def _reference_islands(sdf, edges):
+    """scipy's connected components of the inside vertices; those outside the one with the most vertices."""
+    import numpy as np
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ins = (sdf < 0).cpu().numpy()
+    e = edges.long().cpu().numpy()
+    e = e[ins[e[:, 0]] & ins[e[:, 1]]]
+    n = ins.shape[0]
+    _, lab = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    largest = np.bincount(lab[ins]).argmax()
+    return torch.from_numpy(ins & (lab != largest))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_detached_inside_matches_scipy_on_random_fields(device, seed):
+    gen = torch.Generator().manual_seed(seed)
+    grid = fit_grid(bcc_grid(12, cache=False), [-1, -1, -1], [1, 1, 1], margin=0.05).to(device)
+    # one solid ball with inside specks scattered around it: many small islands
+    sdf = torch.where(torch.rand(grid.num_verts, generator=gen) < 0.12, -1.0, 1.0).to(device)
+    sdf = torch.minimum(sdf, grid.verts.norm(dim=-1) - 0.5)
+    got = detached_inside(sdf, grid.edges)
+    want = _reference_islands(sdf, grid.edges)
+    assert got.device == sdf.device and got.dtype == torch.bool
+    assert int(want.sum()) > 10, "the field should have detached inside vertices"
+    assert torch.equal(got.cpu(), want)
+    # nothing inside, or one region: nothing detached
+    assert not bool(detached_inside(torch.ones_like(sdf), grid.edges).any())
+    assert not bool(detached_inside(grid.verts.norm(dim=-1) - 0.5, grid.edges).any())
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_dmtet_drops_islands_on_request(device):
+    grid = fit_grid(tet_grid("24"), [-1, -1, -1], [1, 1, 1], margin=0.05).to(device)
+    dm = DMTet(grid).to(device)
+    big = grid.verts.norm(dim=-1) - 0.5
+    speck = (grid.verts - torch.tensor([0.8, 0.0, 0.0], device=device)).norm(dim=-1) - 0.12  # a blob beside the ball
+    with torch.no_grad():
+        dm.sdf.copy_(torch.minimum(big, speck))
+    plain, dropped = dm(), dm(drop_islands=True)
+    assert mesh_topology(plain.verts, plain.faces)["components"] == 2
+    top = mesh_topology(dropped.verts, dropped.faces)
+    assert top["components"] == 1 and top["watertight"]
+    assert float(dropped.verts[:, 0].detach().max()) < 0.6  # the blob (x 0.68-0.92) is gone, the ball (r 0.5) stays
+    # the ball is the plain extraction's: the same vertices, less the blob's
+    keep = plain.verts[:, 0].detach() < 0.6
+    torch.testing.assert_close(torch.sort(dropped.verts[:, 0]).values, torch.sort(plain.verts[keep, 0]).values)
+    dropped.verts.square().sum().backward()
+    assert float(dm.sdf.grad.abs().sum()) > 0
+    # with the ball alone both extractions are the same mesh
+    with torch.no_grad():
+        dm.sdf.copy_(big)
+    a, b = dm(), dm(drop_islands=True, fill_voids=True)
+    assert torch.equal(a.faces, b.faces) and torch.equal(a.verts, b.verts)
 
 
 def test_grid_boundary_is_the_box_faces():
@@ -109,5 +169,9 @@ def test_errors():
         enclosed_outside(sdf, grid.edges[:, 0], b)
     with pytest.raises(ValueError, match=r"enclosed_outside\(\): boundary"):
         enclosed_outside(sdf, grid.edges, b.float())
+    with pytest.raises(ValueError, match=r"detached_inside\(\): sdf"):
+        detached_inside(sdf[None], grid.edges)
+    with pytest.raises(ValueError, match=r"detached_inside\(\): edges"):
+        detached_inside(sdf - 1, grid.edges[:, 0])
     with pytest.raises(ValueError, match=r"grid_boundary\(\): verts"):
         grid_boundary(grid.verts[:, :2])
