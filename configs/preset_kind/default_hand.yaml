@@ -11,7 +11,8 @@
 # than a nail): val masked PSNR at the workflow's 200 iterations 23.49 -> 23.97 dB, better on 3 of 3; the body keeps 0.5.
 # Round 10 ("... the hand's perceptual term"): LPIPS on two photos a step (the CPU preset's 1): val masked PSNR at
 # 4 / 8 photos 24.79 -> 25.04 / 24.66 -> 25.34 dB, better on 6 of 6 at each, so 8 photos no longer fall below 4;
-# 2 photos 24.40 -> 24.51 (one seed; about +20 % CPU a step at 4 photos).
+# 2 photos 24.40 -> 24.51 (about +20 % CPU a step at 4 photos). Round 11, a second seed: 24.73 -> 24.96 (5 of 6) at 4
+# photos, 24.61 -> 25.33 (6 of 6) at 8.
 # The paper preset keeps the paper's weights (configs/subject/hand.yaml).
 loss:
   perceptual_images: 2

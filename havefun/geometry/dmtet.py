@@ -325,7 +325,7 @@ class DMTet(torch.nn.Module):
         ``drop_islands``: count the inside regions not joined to the largest one
         (:func:`havefun.geometry.voids.detached_inside`) outside, so the surface is one solid; unlike the fill
         this changes what cameras see, so it applies to training and outputs alike. The dropped vertices get
-        no gradient while detached."""
+        no gradient through the extraction while detached (losses on ``self.sdf`` itself still reach them)."""
         sdf = self.sdf
         if drop_islands:
             isl = detached_inside(sdf.detach(), self.edges)
