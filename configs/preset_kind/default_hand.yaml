@@ -13,8 +13,13 @@
 # 4 / 8 photos 24.79 -> 25.04 / 24.66 -> 25.34 dB, better on 6 of 6 at each, so 8 photos no longer fall below 4;
 # 2 photos 24.40 -> 24.51 (about +20 % CPU a step at 4 photos). Round 11, a second seed: 24.73 -> 24.96 (5 of 6) at 4
 # photos, 24.61 -> 25.33 (6 of 6) at 8.
+# Round 11 ("... the hand's colours up to the outline"): colours compared up to the estimated outline (rgb_band 0, as
+# the body since round 7; the preset's 1): a finger tip is 3-4 pixels wide at 128², and the band left most nails out.
+# Val LPIPS at 2 / 4 / 8 photos 0.0173 -> 0.0165 / 0.0158 -> 0.0151 (seed 1: 0.0160 -> 0.0156) / 0.0150 -> 0.0143,
+# masked PSNR +0.09 / +0.02 (-0.01) / +0.06 dB; `template` gains as much at 4 photos (LPIPS 0.0129 -> 0.0120).
 # The paper preset keeps the paper's weights (configs/subject/hand.yaml).
 loss:
+  rgb_band: 0
   perceptual_images: 2
   mask: 0.25
   sdf_residual: 100.0

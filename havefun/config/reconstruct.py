@@ -164,7 +164,7 @@ class LossConfig:
     rgb_region: str = "subject"
     # nor within this many pixels of the estimated mask's outline (losses.mask_boundary_weight): there the
     # photo's pixel mixes the subject with the background, or is background where the mask spills over
-    rgb_band: int = 1  # val (round 2): masked PSNR hand +0.44 dB, body +0.53; the CPU default's body 0 (round 7, docs/RESULTS.md)
+    rgb_band: int = 1  # val (round 2): masked PSNR hand +0.44 dB, body +0.53; the CPU defaults' 0 (body round 7, hand round 11: docs/RESULTS.md)
 
 
 @dataclass
