@@ -63,9 +63,9 @@ __all__ = ["reconstruct", "ReconstructionError", "main", "prepare_views", "crop_
            "resume_mode"]
 
 
-def _write_renders(run_dir: Path, avatar, tgt: dict, pose_refine=None, mesh=None) -> None:
-    """``renders/train_views.png``: the avatar beside each photo, in the poses it was matched in; ``mesh`` is the
-    extracted surface when the caller has it (else it is extracted here)."""
+def _write_renders(run_dir: Path, avatar, tgt: dict, pose_refine, mesh) -> None:
+    """``renders/train_views.png``: the avatar (its extracted ``mesh``) beside each photo, in the poses it was
+    matched in."""
     with torch.no_grad():
         pose, transl = pose_refine(tgt["pose"], tgt["transl"]) if pose_refine is not None else (tgt["pose"], tgt["transl"])
         out = avatar.render(tgt["cameras"], pose, tgt["expression"], transl, mesh=mesh)
@@ -229,7 +229,7 @@ def _write_results(run_dir: Path, cfg: ReconstructConfig, avatar, model, tgt: di
     avatar.save(run_dir / "avatar.pt")
     _write_losses(run_dir / "losses.csv", log_rows)
     mesh = avatar.extract()  # once: the void fill (model.fill_voids) makes it several times a training extraction
-    _write_renders(run_dir, avatar, tgt, pose_refine, mesh=mesh)
+    _write_renders(run_dir, avatar, tgt, pose_refine, mesh)
     if pose_refine is not None:  # the surface statistics in the poses the photos were matched in
         with torch.no_grad():
             p, t = pose_refine(tgt["pose"], tgt["transl"])

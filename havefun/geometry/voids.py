@@ -45,16 +45,12 @@ def enclosed_outside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, boundary_n: t
     Returns:
         bool ``[N]`` on ``sdf_n``'s device; all False when the surface encloses no void.
 
-    Connected components by label propagation with pointer jumping (each vertex's label only decreases and
-    stays within its component), the exterior labelled 0: on trained val bodies at 48 and 64 cells, 2 rounds of
-    hooking and ~8 of jumping.
+    Connected components of the outside vertices (:func:`_components`), the exterior seeded from the boundary.
     """
     fn = "enclosed_outside()"
     if not isinstance(sdf_n, torch.Tensor) or sdf_n.ndim != 1:
         raise ValueError(f"{fn}: sdf must be a tensor [N], got {getattr(sdf_n, 'shape', type(sdf_n))}")
     n = sdf_n.shape[0]
-    if not isinstance(edges_ex2, torch.Tensor) or edges_ex2.ndim != 2 or edges_ex2.shape[1] != 2:
-        raise ValueError(f"{fn}: edges must be an integer tensor [E, 2], got {getattr(edges_ex2, 'shape', type(edges_ex2))}")
     if not isinstance(boundary_n, torch.Tensor) or boundary_n.shape != (n,) or boundary_n.dtype != torch.bool:
         raise ValueError(f"{fn}: boundary must be a bool tensor [{n}], got {getattr(boundary_n, 'shape', type(boundary_n))}")
     out = sdf_n >= 0
@@ -88,7 +84,7 @@ def detached_inside(sdf_n: torch.Tensor, edges_ex2: torch.Tensor, max_rounds: in
 def _components(active_n: torch.Tensor, edges_ex2: torch.Tensor, *, seed_n, max_rounds: int, fn: str) -> torch.Tensor:
     """long ``[N]``: a label per ``active_n`` vertex, shared by exactly the active vertices joined by a path of
     active vertices along ``edges_ex2`` (the component's smallest vertex id; ``-1`` for the component of any
-    ``seed_n`` vertex); inactive vertices get their own id.
+    ``seed_n`` vertex); inactive vertices get their own id. Checks ``edges_ex2`` (the error names ``fn``, the caller).
 
     Label propagation with pointer jumping (each vertex's label only decreases and stays within its component): on
     trained val bodies at 48 and 64 cells, 2 rounds of hooking and ~8 of jumping."""
